@@ -1,0 +1,52 @@
+"""nonlinear_ref: the battery physics and the reference plant, numpy/scipy only.
+
+The truth against which the QP controllers of :mod:`qpbtm` are run and
+measured: parameters and presets, (SOC, T) tables, the vehicle's traction
+power, the battery model of Eqs. (1)-(8), the RK4 plant, and CasADi-free
+reference solutions. It never imports :mod:`qpbtm`.
+"""
+
+from .battery import current_A, max_discharge_power_W, operating_point
+from .errors import ConfigError, CycleError, ParameterError, PowerLimitError, QpbtmError, SolverError, SolverNotFound
+from .params import (
+    AMINI2018_R_SCALE,
+    PRESETS,
+    BatteryParams,
+    CoolingParams,
+    Limits,
+    Preset,
+    VehicleParams,
+    amini2018,
+    get_preset,
+    leaf2013,
+)
+from .plant import BatteryPlant, PlantStep
+from .tables import SocTempTable
+from .vehicle import traction_power_W
+
+__all__ = [
+    "AMINI2018_R_SCALE",
+    "PRESETS",
+    "BatteryParams",
+    "BatteryPlant",
+    "ConfigError",
+    "CoolingParams",
+    "CycleError",
+    "Limits",
+    "ParameterError",
+    "PlantStep",
+    "PowerLimitError",
+    "Preset",
+    "QpbtmError",
+    "SocTempTable",
+    "SolverError",
+    "SolverNotFound",
+    "VehicleParams",
+    "amini2018",
+    "current_A",
+    "get_preset",
+    "leaf2013",
+    "max_discharge_power_W",
+    "operating_point",
+    "traction_power_W",
+]

@@ -1,0 +1,88 @@
+"""Continuous-time battery model of the paper, Eqs. (1)-(8).
+
+With the total battery power ``P = P_trac + P_temp`` (Eq. 3), the current is
+the smaller root of ``R I^2 - U_oc I + P = 0`` (Eq. 4), the heat is ``I^2 R``
+and
+
+    dT/dt   = (I^2 R + Q_dot) / (m C_th)        (Eq. 1 / 6)
+    dSOC/dt = -I / C_nom                        (Eq. 5)
+
+The current is computed as ``2 P / (U_oc + sqrt(U_oc^2 - 4 R P))``, the same
+root as Eq. (4) without its cancellation at small power.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .errors import PowerLimitError
+from .params import BatteryParams
+
+
+def current_A(power_W, uoc_V, r_ohm):
+    """Battery current for a terminal power, Eq. (4) (discharge positive).
+
+    Raises
+    ------
+    PowerLimitError
+        If ``U_oc^2 < 4 R P``: no current delivers that power.
+    """
+    p = np.asarray(power_W, dtype=float)
+    disc = np.asarray(uoc_V, dtype=float) ** 2 - 4.0 * np.asarray(r_ohm, dtype=float) * p
+    if np.any(disc < 0):
+        k = np.unravel_index(int(np.argmin(disc)), disc.shape) if disc.ndim else ()
+        raise PowerLimitError(
+            f"battery power {float(np.broadcast_to(p, disc.shape)[k]):.1f} W exceeds what the pack can deliver "
+            f"(U_oc^2 / 4R = {float(np.broadcast_to(np.asarray(uoc_V) ** 2 / (4 * np.asarray(r_ohm)), disc.shape)[k]):.1f} W)"
+        )
+    current = 2.0 * p / (uoc_V + np.sqrt(disc))
+    return float(current) if current.ndim == 0 else current
+
+
+def max_discharge_power_W(uoc_V: float, r_ohm: float, voltage_min_V: float) -> float:
+    """Largest terminal power with the terminal voltage at or above ``voltage_min_V``.
+
+    Power ``U I`` with ``U = U_oc - R I`` peaks at ``U = U_oc / 2``; a higher
+    voltage floor caps it at ``U_min (U_oc - U_min) / R``.
+    """
+    if voltage_min_V >= 0.5 * uoc_V:
+        return voltage_min_V * (uoc_V - voltage_min_V) / r_ohm
+    return uoc_V * uoc_V / (4.0 * r_ohm)
+
+
+class Operating(NamedTuple):
+    """Algebraic variables of the model at one instant."""
+
+    dT_dt_K_per_s: float
+    dsoc_dt_per_s: float
+    current_A: float
+    voltage_V: float
+    ocv_V: float
+    resistance_ohm: float
+    heat_W: float
+
+
+def operating_point(battery: BatteryParams, temp_C: float, soc: float, power_W: float, q_dot_W: float) -> Operating:
+    """Evaluate Eqs. (1)-(5) at one state for a total battery power (scalar, fast path)."""
+    uoc = battery.ocv_pack.scalar(soc, temp_C)
+    r = battery.r_pack.scalar(soc, temp_C)
+    disc = uoc * uoc - 4.0 * r * power_W
+    if disc < 0:
+        raise PowerLimitError(
+            f"battery power {power_W:.1f} W exceeds what the pack can deliver "
+            f"(U_oc^2 / 4R = {uoc * uoc / (4 * r):.1f} W at T = {temp_C:.2f} degC, SOC = {soc:.3f})"
+        )
+    current = 2.0 * power_W / (uoc + math.sqrt(disc))
+    heat = current * current * r
+    return Operating(
+        (heat + q_dot_W) / battery.thermal_capacity_J_per_K,
+        -current / battery.capacity_As,
+        current,
+        uoc - r * current,
+        uoc,
+        r,
+        heat,
+    )

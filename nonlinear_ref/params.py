@@ -1,0 +1,285 @@
+"""Model parameters as frozen dataclasses, and the named presets.
+
+Every field carries its unit in its name.  Values and their sources are those
+of ``shared/reference/parameters.md`` (the paper's appendix, read as explained
+there); the one parameter no source gives, the resistance scale ``r_scale`` of
+the ``amini2018`` pack, is calibrated from the plant alone (see
+:mod:`nonlinear_ref.calibration`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .errors import ParameterError
+from .tables import SocTempTable, load_table
+
+#: Resistance scale of the ``amini2018`` pack, from
+#: :func:`nonlinear_ref.calibration.calibrate_r_scale`: the value at which an
+#: uncooled UDDS from 35 degC and SOC 0.8 heats the pack by exactly 10 K
+#: (the 10 +/- 1 K rise that puts the paper's Fig. 2 peaks at 44-45 degC).
+#: ``tests/test_calibration.py`` recomputes it.
+AMINI2018_R_SCALE = 4.212
+
+
+def _positive(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ParameterError(f"{type(obj).__name__}.{name} must be a positive finite number, got {value!r}")
+
+
+@dataclass(frozen=True, eq=False)
+class BatteryParams:
+    """Lumped battery pack: thermal mass and an R_int model (Eqs. 1-5).
+
+    Parameters
+    ----------
+    n_series, n_parallel : int
+        Cells in series and in parallel.
+    mass_kg : float
+        Lumped thermal mass of the pack.
+    specific_heat_J_per_kgK : float
+        Specific heat capacity C_th,bat.
+    capacity_Ah : float
+        Pack charge capacity C_nom.
+    r_scale : float
+        Factor k applied to the cell resistance table.
+    ocv_cell : SocTempTable
+        Cell open-circuit voltage in V.
+    r_cell : SocTempTable
+        Cell resistance in ohm; the pack has ``n_series / n_parallel * r_scale``
+        times this.
+    cell_voltage_min_V : float
+        Lowest admissible terminal voltage per cell under load.
+    """
+
+    n_series: int
+    n_parallel: int
+    mass_kg: float
+    specific_heat_J_per_kgK: float
+    capacity_Ah: float
+    r_scale: float
+    ocv_cell: SocTempTable
+    r_cell: SocTempTable
+    cell_voltage_min_V: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("n_series", "n_parallel"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ParameterError(f"BatteryParams.{name} must be a positive integer, got {value!r}")
+        _positive(self, "mass_kg", "specific_heat_J_per_kgK", "capacity_Ah", "r_scale", "cell_voltage_min_V")
+        if np.any(self.r_cell.values <= 0):
+            raise ParameterError("BatteryParams.r_cell must be positive everywhere")
+        if np.any(np.diff(self.ocv_cell.values, axis=0) <= 0):
+            raise ParameterError("BatteryParams.ocv_cell must increase strictly with SOC at every temperature")
+        if self.cell_voltage_min_V >= float(self.ocv_cell.values.min()):
+            raise ParameterError(
+                f"BatteryParams.cell_voltage_min_V = {self.cell_voltage_min_V} V must lie below the lowest "
+                f"cell OCV {self.ocv_cell.values.min():.3f} V"
+            )
+
+    @property
+    def thermal_capacity_J_per_K(self) -> float:
+        """m_bat * C_th,bat."""
+        return self.mass_kg * self.specific_heat_J_per_kgK
+
+    @property
+    def capacity_As(self) -> float:
+        """C_nom in ampere-seconds (the unit of Eq. 5 with I in A and t in s)."""
+        return self.capacity_Ah * 3600.0
+
+    @property
+    def voltage_min_V(self) -> float:
+        """Lowest admissible pack terminal voltage."""
+        return self.n_series * self.cell_voltage_min_V
+
+    @cached_property
+    def ocv_pack(self) -> SocTempTable:
+        """Pack open-circuit voltage U_oc(SOC, T) in V."""
+        return self.ocv_cell.scaled(self.n_series, "V")
+
+    @cached_property
+    def r_pack(self) -> SocTempTable:
+        """Pack resistance R_bat(SOC, T) in ohm."""
+        return self.r_cell.scaled(self.n_series / self.n_parallel * self.r_scale, "ohm")
+
+    def ocv_V(self, soc, temp_C):
+        """Pack open-circuit voltage in V."""
+        return self.ocv_pack(soc, temp_C)
+
+    def resistance_ohm(self, soc, temp_C):
+        """Pack internal resistance in ohm."""
+        return self.r_pack(soc, temp_C)
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Longitudinal vehicle and drivetrain (traction power at the battery).
+
+    The motor efficiency is a map of the load fraction |P_motor| / P_max
+    (FASTSim's map for motors of 75 kW and more), used for motoring and for
+    regeneration. The regenerated share of the braking power at the wheel is
+    ``regen_max / (1 + regen_a * exp(-regen_b_per_mph * (v_mph + 1)))``.
+    """
+
+    mass_kg: float = 1450.0
+    frontal_area_m2: float = 2.52
+    drag_coefficient: float = 0.28
+    air_density_kg_per_m3: float = 1.2
+    rolling_coefficient: float = 0.015
+    gravity_m_per_s2: float = 9.81
+    motor_power_max_W: float = 80e3
+    motor_load_fraction: tuple[float, ...] = (0.0, 0.02, 0.04, 0.06, 0.08, 0.10, 0.20, 0.40, 0.60, 0.80, 1.0)
+    motor_efficiency: tuple[float, ...] = (0.84, 0.86, 0.88, 0.90, 0.91, 0.92, 0.94, 0.95, 0.95, 0.94, 0.93)
+    transmission_efficiency: float = 0.98
+    regen_max: float = 0.98
+    regen_a: float = 500.0
+    regen_b_per_mph: float = 0.99
+    aux_power_W: float = 0.0
+
+    def __post_init__(self) -> None:
+        _positive(
+            self,
+            "mass_kg",
+            "frontal_area_m2",
+            "drag_coefficient",
+            "air_density_kg_per_m3",
+            "gravity_m_per_s2",
+            "motor_power_max_W",
+            "regen_a",
+            "regen_b_per_mph",
+        )
+        if not (math.isfinite(self.rolling_coefficient) and self.rolling_coefficient >= 0):
+            raise ParameterError(f"VehicleParams.rolling_coefficient must be >= 0, got {self.rolling_coefficient!r}")
+        for name in ("transmission_efficiency", "regen_max"):
+            value = getattr(self, name)
+            if not 0 < value <= 1:
+                raise ParameterError(f"VehicleParams.{name} must lie in (0, 1], got {value!r}")
+        frac, eff = np.asarray(self.motor_load_fraction), np.asarray(self.motor_efficiency)
+        if frac.shape != eff.shape or frac.size < 2 or np.any(np.diff(frac) <= 0):
+            raise ParameterError("VehicleParams.motor_load_fraction must be strictly increasing, one per efficiency")
+        if np.any(eff <= 0) or np.any(eff > 1):
+            raise ParameterError(f"VehicleParams.motor_efficiency must lie in (0, 1], got {self.motor_efficiency}")
+        if not (math.isfinite(self.aux_power_W) and self.aux_power_W >= 0):
+            raise ParameterError(f"VehicleParams.aux_power_W must be >= 0, got {self.aux_power_W!r}")
+
+
+@dataclass(frozen=True)
+class CoolingParams:
+    """Cooling actuator: P_temp = a_c * Q_dot (Eq. 8), Q_dot in [q_dot_min_W, q_dot_max_W].
+
+    ``a_c = -1/3`` reads the paper's "33.34" as 1/COP with a COP of 3.
+    """
+
+    a_c: float = -1.0 / 3.0
+    q_dot_min_W: float = -3000.0
+    q_dot_max_W: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.a_c) and self.a_c < 0):
+            raise ParameterError(f"CoolingParams.a_c must be negative (P_temp = a_c * Q_dot >= 0), got {self.a_c!r}")
+        if not (math.isfinite(self.q_dot_min_W) and math.isfinite(self.q_dot_max_W)):
+            raise ParameterError("CoolingParams Q_dot bounds must be finite")
+        if not self.q_dot_min_W < self.q_dot_max_W <= 0:
+            raise ParameterError(
+                f"CoolingParams needs q_dot_min_W < q_dot_max_W <= 0, got {self.q_dot_min_W} and {self.q_dot_max_W}"
+            )
+
+    def p_temp_W(self, q_dot_W):
+        """Electrical power drawn by the cooler, Eq. (8)."""
+        return self.a_c * q_dot_W
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Operating limits of Eq. (11): temperature in degC, SOC as a fraction."""
+
+    T_min_C: float = 20.0
+    T_max_C: float = 40.0
+    soc_min: float = 0.30
+    soc_max: float = 0.90
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.T_min_C) and math.isfinite(self.T_max_C) and self.T_min_C < self.T_max_C):
+            raise ParameterError(f"Limits need T_min_C < T_max_C, got {self.T_min_C} and {self.T_max_C}")
+        if not 0 <= self.soc_min < self.soc_max <= 1:
+            raise ParameterError(f"Limits need 0 <= soc_min < soc_max <= 1, got {self.soc_min} and {self.soc_max}")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A complete parameter set with its default initial state."""
+
+    name: str
+    battery: BatteryParams
+    vehicle: VehicleParams
+    cooling: CoolingParams
+    limits: Limits
+    t0_C: float = 35.0
+    soc0: float = 0.8
+
+    def replace(self, **changes) -> Preset:
+        """Copy with some fields changed (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+
+def _leaf_cell_tables() -> tuple[SocTempTable, SocTempTable]:
+    return load_table("ocv_soc_temp.csv", "V"), load_table("r_soc_temp_extended.csv", "ohm", scale=1e-3)
+
+
+def amini2018() -> Preset:
+    """The paper's pack (appendix as read in ``parameters.md``): 168s1p, 10.8 kWh.
+
+    Thermal mass 168 x 0.34 kg = 57.12 kg at 521 J/(kg K); C_nom = 10.8 kWh
+    at the nominal 168 x 3.87 V = 650 V, i.e. 16.6 Ah; U_oc and R from the 2013
+    Nissan Leaf cell tables, R scaled by ``AMINI2018_R_SCALE``.
+    """
+    ocv, r = _leaf_cell_tables()
+    n_series = 168
+    battery = BatteryParams(
+        n_series=n_series,
+        n_parallel=1,
+        mass_kg=n_series * 0.34,
+        specific_heat_J_per_kgK=521.0,
+        capacity_Ah=10800.0 / (n_series * 3.87),
+        r_scale=AMINI2018_R_SCALE,
+        ocv_cell=ocv,
+        r_cell=r,
+    )
+    return Preset("amini2018", battery, VehicleParams(), CoolingParams(), Limits())
+
+
+def leaf2013() -> Preset:
+    """A physically realistic Leaf-class pack: 96s2p, 153.4 kg of cells at 1100 J/(kg K), 2 x 30.6 Ah."""
+    ocv, r = _leaf_cell_tables()
+    battery = BatteryParams(
+        n_series=96,
+        n_parallel=2,
+        mass_kg=153.4,
+        specific_heat_J_per_kgK=1100.0,
+        capacity_Ah=2 * 30.6,
+        r_scale=1.0,
+        ocv_cell=ocv,
+        r_cell=r,
+    )
+    return Preset("leaf2013", battery, VehicleParams(), CoolingParams(), Limits())
+
+
+PRESETS = {"amini2018": amini2018, "leaf2013": leaf2013}
+
+
+def get_preset(name: str | Preset = "amini2018") -> Preset:
+    """Return the preset called ``name`` (a :class:`Preset` is returned as is)."""
+    if isinstance(name, Preset):
+        return name
+    try:
+        return PRESETS[name]()
+    except (KeyError, TypeError):
+        raise ParameterError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}") from None

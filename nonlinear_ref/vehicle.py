@@ -1,0 +1,73 @@
+"""Traction power at the battery terminals from a speed profile.
+
+For each interval between two speed samples the wheel force is
+``m a + C_r m g + rho A C_d v^2 / 2`` at the mean speed ``v`` and the mean
+acceleration ``a`` of the interval (flat road). Motoring power is divided by
+the transmission and motor efficiencies; of braking power only the
+speed-dependent regenerated share returns, times the same efficiencies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import CycleError
+from .params import VehicleParams
+
+MPS_TO_MPH = 1.0 / 0.44704
+
+
+def motor_efficiency(vehicle: VehicleParams, motor_power_W):
+    """Motor + inverter efficiency at a motor power (either sign)."""
+    fraction = np.abs(np.asarray(motor_power_W, dtype=float)) / vehicle.motor_power_max_W
+    return np.interp(fraction, vehicle.motor_load_fraction, vehicle.motor_efficiency)
+
+
+def regen_fraction(vehicle: VehicleParams, speed_mps):
+    """Share of the braking wheel power that is regenerated (FASTSim's curve)."""
+    v_mph = np.asarray(speed_mps, dtype=float) * MPS_TO_MPH
+    return vehicle.regen_max / (1.0 + vehicle.regen_a * np.exp(-vehicle.regen_b_per_mph * (v_mph + 1.0)))
+
+
+def wheel_power_W(vehicle: VehicleParams, speed_mps, dt_s: float = 1.0) -> np.ndarray:
+    """Power at the wheels over each interval of a speed profile sampled every ``dt_s``."""
+    v = _checked_speed(speed_mps)
+    v_mean = 0.5 * (v[1:] + v[:-1])
+    accel = np.diff(v) / dt_s
+    rolling = np.where(v_mean > 0, vehicle.rolling_coefficient * vehicle.mass_kg * vehicle.gravity_m_per_s2, 0.0)
+    drag = 0.5 * vehicle.air_density_kg_per_m3 * vehicle.frontal_area_m2 * vehicle.drag_coefficient * v_mean**2
+    return (vehicle.mass_kg * accel + rolling + drag) * v_mean
+
+
+def traction_power_W(vehicle: VehicleParams, speed_mps, dt_s: float = 1.0) -> np.ndarray:
+    """Demanded battery power P_trac over each interval (W, discharge positive).
+
+    Includes the auxiliary load. The motor's power limit is not applied here:
+    this is the demand, and the plant limits what is delivered.
+    """
+    p_wheel = wheel_power_W(vehicle, speed_mps, dt_s)
+    v = np.asarray(speed_mps, dtype=float)
+    v_mean = 0.5 * (v[1:] + v[:-1])
+    eta_t = vehicle.transmission_efficiency
+    motoring = p_wheel > 0
+    p_motor = np.where(motoring, p_wheel / eta_t, p_wheel * regen_fraction(vehicle, v_mean) * eta_t)
+    eta_m = motor_efficiency(vehicle, p_motor)
+    p_battery = np.where(motoring, p_motor / eta_m, p_motor * eta_m)
+    return p_battery + vehicle.aux_power_W
+
+
+def motor_limit_battery_W(vehicle: VehicleParams) -> float:
+    """Battery power at which the motor delivers its rated mechanical power."""
+    return vehicle.motor_power_max_W / float(motor_efficiency(vehicle, vehicle.motor_power_max_W)) + vehicle.aux_power_W
+
+
+def _checked_speed(speed_mps) -> np.ndarray:
+    v = np.asarray(speed_mps, dtype=float)
+    if v.ndim != 1 or v.size < 2:
+        raise CycleError(f"a speed profile needs at least 2 samples in a 1-D array, got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise CycleError(f"speed profile has a non-finite value at sample {int(np.flatnonzero(~np.isfinite(v))[0])}")
+    if np.any(v < 0):
+        k = int(np.flatnonzero(v < 0)[0])
+        raise CycleError(f"speed profile has a negative speed {v[k]} m/s at sample {k}")
+    return v

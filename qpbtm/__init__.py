@@ -1,0 +1,54 @@
+"""qpbtm: predictive battery thermal and energy management of electric vehicles.
+
+An implementation of Amini, Sun & Kolmanovsky, "Two-Layer Model Predictive
+Battery Thermal and Energy Management Optimization for Connected and
+Automated Electric Vehicles", IEEE CDC 2018, with every MPC layer solved as a
+convex QP by successive linearization.
+"""
+
+from nonlinear_ref.errors import (
+    ConfigError,
+    CycleError,
+    ParameterError,
+    PowerLimitError,
+    QpbtmError,
+    SolverError,
+    SolverNotFound,
+)
+from nonlinear_ref.params import PRESETS, Preset, get_preset
+
+from .controllers import Controller, Decision, NoCooling, RuleBased, SolveRecord
+from .cycles import DriveCycle, list_cycles, load_cycle
+from .forecast import ExactForecast, Forecast, make_forecast
+from .metrics import SUMMARY_KEYS, saving
+from .simulate import SimulationResult, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "PRESETS",
+    "SUMMARY_KEYS",
+    "ConfigError",
+    "Controller",
+    "CycleError",
+    "Decision",
+    "DriveCycle",
+    "ExactForecast",
+    "Forecast",
+    "NoCooling",
+    "ParameterError",
+    "PowerLimitError",
+    "Preset",
+    "QpbtmError",
+    "RuleBased",
+    "SimulationResult",
+    "SolveRecord",
+    "SolverError",
+    "SolverNotFound",
+    "get_preset",
+    "list_cycles",
+    "load_cycle",
+    "make_forecast",
+    "saving",
+    "simulate",
+]

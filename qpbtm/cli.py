@@ -1,0 +1,128 @@
+"""The ``qpbtm`` command.
+
+Every error a user can cause (bad option, bad file, bad value) ends the
+command with exit status 2 and one line on stderr naming the bad value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from nonlinear_ref.errors import QpbtmError
+
+from .cycles import list_cycles, load_cycle
+from .runner import CONTROLLERS, PREVIEWS, RunOptions, run
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit status 2, no usage dump
+        self.exit(2, f"qpbtm: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="qpbtm", description="Predictive battery thermal management of EVs (convex QP MPC).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("cycles", help="list the shipped drive cycles")
+
+    sim = sub.add_parser("simulate", help="run one closed loop and print its summary")
+    sim.add_argument("--cycle", default="udds", help="shipped cycle name or CSV path (default: udds)")
+    sim.add_argument("--controller", default="rule-based", choices=CONTROLLERS)
+    sim.add_argument("--t0", type=float, help="initial temperature in degC (default: the preset's, 35)")
+    sim.add_argument("--soc0", type=float, help="initial SOC, 0..1 (default: the preset's, 0.8)")
+    sim.add_argument("--preset", default="amini2018")
+    sim.add_argument("--horizon", type=float, help="single-layer MPC horizon in seconds")
+    sim.add_argument("--solver", default="osqp", help="QP backend (see `qpbtm solvers`)")
+    sim.add_argument("--preview", default="exact", choices=PREVIEWS)
+    sim.add_argument("--ioch", action="store_true", help="two-layer MPC with online constraint handling")
+    sim.add_argument("--horizon-long", type=float, default=180.0, help="scheduling-layer horizon in seconds")
+    sim.add_argument("--dt-long", type=float, default=5.0, help="scheduling-layer step in seconds")
+    sim.add_argument("--horizon-short", type=float, default=15.0, help="piloting-layer horizon in seconds")
+    sim.add_argument("--sqp-iters", type=int, default=1, help="QPs per control step (1: real-time iteration)")
+    sim.add_argument("--json", type=Path, help="write the summary as JSON")
+    sim.add_argument("--csv", type=Path, help="write the per-step log as CSV")
+    sim.add_argument("--plot", type=Path, help="write a PNG of the trajectories")
+    return parser
+
+
+def _cmd_cycles(args) -> int:
+    print(f"{'name':<8} {'duration_s':>10} {'distance_km':>12}  description")
+    for name in list_cycles():
+        cycle = load_cycle(name)
+        print(f"{name:<8} {cycle.duration_s:>10.0f} {cycle.distance_m / 1000:>12.3f}  {cycle.source.split(';')[0]}")
+    return 0
+
+
+def _cmd_simulate(args) -> int:
+    options = RunOptions(
+        cycle=args.cycle,
+        controller=args.controller,
+        t0=args.t0,
+        soc0=args.soc0,
+        preset=args.preset,
+        horizon=args.horizon,
+        solver=args.solver,
+        preview=args.preview,
+        ioch=args.ioch,
+        horizon_long=args.horizon_long,
+        dt_long=args.dt_long,
+        horizon_short=args.horizon_short,
+        sqp_iters=args.sqp_iters,
+    )
+    result = run(options)
+    summary = result.summary()
+    print(format_summary(summary))
+    if args.json:
+        args.json.write_text(json.dumps(summary, indent=2) + "\n")
+    if args.csv:
+        result.to_pandas().to_csv(args.csv, index=False)
+    if args.plot:
+        from .plotting import plot_run
+
+        plot_run(result).savefig(args.plot, dpi=120)
+    return 0
+
+
+def format_summary(summary: dict) -> str:
+    """A readable multi-line rendering of a run summary."""
+    lines = [
+        f"{summary['controller']} on {summary['cycle']} ({summary['preset']}, T0 = {summary['t0_C']:.1f} degC, "
+        f"SOC0 = {summary['soc0']:.2f}, {summary['duration_s']:.0f} s)",
+        f"  battery energy   {summary['battery_energy_Wh']:10.2f} Wh",
+        f"  cooling energy   {summary['cooling_energy_Wh']:10.2f} Wh",
+        f"  SOC final / drop {summary['soc_final']:10.4f} / {summary['soc_drop']:.4f}",
+        f"  T max            {summary['T_max_C']:10.2f} degC",
+        f"  above T_UL       {summary['violation_s']:10.0f} s, {summary['violation_Ks']:.2f} K s",
+        f"  trace miss       {summary['trace_miss_s']:10.0f} s, {summary['unmet_energy_Wh']:.2f} Wh unmet",
+        f"  wall time        {summary['wall_s']:10.2f} s",
+    ]
+    for layer, stats in summary["solver"].items():
+        t = stats["time_ms"]
+        lines.append(
+            f"  solver {layer:<12} {stats['solves']} solves, {stats['failures']} failures, {stats['fallbacks']} "
+            f"fallbacks; step ms mean {t['mean']:.3f} p50 {t['p50']:.3f} p95 {t['p95']:.3f} max {t['max']:.3f}"
+        )
+    return "\n".join(lines)
+
+
+COMMANDS = {"cycles": _cmd_cycles, "simulate": _cmd_simulate}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``qpbtm`` command; returns the exit status."""
+    args = _parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except QpbtmError as exc:
+        print(f"qpbtm: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"qpbtm: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""The controller interface and the two controllers without a solver.
+
+A controller is called once per control interval with the measured state and
+the forecast, and returns a :class:`Decision`: the heat flow Q_dot to hold over
+the next interval plus a record of every optimization it ran.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
+
+from nonlinear_ref.errors import ConfigError
+from nonlinear_ref.params import Preset
+
+if TYPE_CHECKING:
+    from .forecast import Forecast
+
+
+@dataclass(frozen=True)
+class SolveRecord:
+    """One optimization run by a controller layer in one control step.
+
+    Attributes
+    ----------
+    layer : str
+        Layer name (``"single-layer"``, ``"scheduling"``, ``"piloting"``...).
+    status : str
+        Solver status as the backend reports it.
+    iterations : int
+        Solver iterations (summed over SQP iterations).
+    setup_ms, solve_ms : float
+        Time the solver reports for setup/update and for the solve.
+    total_ms : float
+        Wall time of the whole layer step: building the QP and solving it.
+    failed : bool
+        True when the first solve did not give a usable plan.
+    fallback : str or None
+        What was used instead when ``failed``: ``"retry"``, ``"shifted-plan"``
+        or ``"rule-based"``.
+    sqp_iterations : int
+        QPs solved in this step (1 for a real-time iteration).
+    """
+
+    layer: str
+    status: str
+    iterations: int
+    setup_ms: float
+    solve_ms: float
+    total_ms: float
+    failed: bool = False
+    fallback: str | None = None
+    sqp_iterations: int = 1
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a controller commands for the next interval."""
+
+    q_dot_W: float
+    solves: tuple[SolveRecord, ...] = ()
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What :func:`qpbtm.simulate` needs of a controller."""
+
+    name: str
+
+    def reset(self, preset: Preset, dt_s: float) -> None:
+        """Prepare for a new closed loop with these parameters and control interval."""
+
+    def step(self, k: int, temp_C: float, soc: float, forecast: Forecast) -> Decision:
+        """Decide Q_dot for interval ``k`` from the state measured at its start."""
+
+
+class NoCooling:
+    """Never cools: the uncooled reference."""
+
+    name = "none"
+
+    def reset(self, preset: Preset, dt_s: float) -> None:
+        """Nothing to prepare."""
+
+    def step(self, k: int, temp_C: float, soc: float, forecast: Forecast) -> Decision:
+        """Q_dot = 0."""
+        return Decision(0.0)
+
+
+class RuleBased:
+    """On/off thermostat, the paper's baseline (set-point 35 degC).
+
+    Cooling switches on at full power above ``setpoint_C + deadband_K`` and
+    off below ``setpoint_C - deadband_K``; in between it keeps its last state.
+
+    Parameters
+    ----------
+    setpoint_C : float
+        Set-point temperature.
+    deadband_K : float
+        Half-width of the hysteresis band.
+    """
+
+    name = "rule-based"
+
+    def __init__(self, setpoint_C: float = 35.0, deadband_K: float = 0.5) -> None:
+        if not math.isfinite(setpoint_C):
+            raise ConfigError(f"setpoint_C must be finite, got {setpoint_C!r}")
+        if not (math.isfinite(deadband_K) and deadband_K >= 0):
+            raise ConfigError(f"deadband_K must be >= 0, got {deadband_K!r}")
+        self.setpoint_C = float(setpoint_C)
+        self.deadband_K = float(deadband_K)
+        self._q_on_W = -3000.0
+        self._on = False
+
+    def reset(self, preset: Preset, dt_s: float) -> None:
+        """Start switched off, at the preset's full cooling power."""
+        self._q_on_W = preset.cooling.q_dot_min_W
+        self._on = False
+
+    def step(self, k: int, temp_C: float, soc: float, forecast: Forecast) -> Decision:
+        """Full cooling while on, none while off."""
+        return Decision(self.action(temp_C))
+
+    def action(self, temp_C: float) -> float:
+        """Update the switch from a temperature and return its Q_dot."""
+        if temp_C > self.setpoint_C + self.deadband_K:
+            self._on = True
+        elif temp_C < self.setpoint_C - self.deadband_K:
+            self._on = False
+        return self._q_on_W if self._on else 0.0

@@ -1,0 +1,102 @@
+"""Figures of a closed loop: energies, SOC drop, limit violation, solver timing."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .simulate import SimulationResult
+
+#: The keys of :func:`summarize`, in order.
+SUMMARY_KEYS = (
+    "cycle",
+    "controller",
+    "preset",
+    "t0_C",
+    "soc0",
+    "duration_s",
+    "battery_energy_Wh",
+    "cooling_energy_Wh",
+    "soc_final",
+    "soc_drop",
+    "T_max_C",
+    "violation_s",
+    "violation_Ks",
+    "trace_miss_s",
+    "unmet_energy_Wh",
+    "wall_s",
+    "solver",
+)
+
+
+def summarize(result: SimulationResult) -> dict[str, Any]:
+    """Summary of a run.
+
+    Energies integrate the interval means over the control interval:
+    ``battery_energy_Wh`` is the integral of U I (traction plus cooling),
+    ``cooling_energy_Wh`` that of P_temp. ``violation_s`` counts the time
+    at which the sampled temperature is above ``T_max_C`` of the limits and
+    ``violation_Ks`` integrates the excess, both on the control grid
+    (rectangle rule on the states at the end of each interval).
+    ``trace_miss_s`` is the time with an unmet traction demand.
+    """
+    dt = result.dt_s
+    sig = result.signals
+    t_ul = result.preset.limits.T_max_C
+    excess = np.maximum(result.temp_C[1:] - t_ul, 0.0)
+    return {
+        "cycle": result.cycle,
+        "controller": result.controller,
+        "preset": result.preset.name,
+        "t0_C": float(result.temp_C[0]),
+        "soc0": float(result.soc[0]),
+        "duration_s": float(result.time_s[-1]),
+        "battery_energy_Wh": float(np.sum(sig["battery_power_W"]) * dt / 3600.0),
+        "cooling_energy_Wh": float(np.sum(sig["p_temp_W"]) * dt / 3600.0),
+        "soc_final": float(result.soc[-1]),
+        "soc_drop": float(result.soc[0] - result.soc[-1]),
+        "T_max_C": float(np.max(result.temp_C)),
+        "violation_s": float(np.count_nonzero(excess > 0) * dt),
+        "violation_Ks": float(np.sum(excess) * dt),
+        "trace_miss_s": float(np.count_nonzero(sig["unmet_W"] > 1e-9) * dt),
+        "unmet_energy_Wh": float(np.sum(sig["unmet_W"]) * dt / 3600.0),
+        "wall_s": float(result.wall_s),
+        "solver": solver_stats(result.solves),
+    }
+
+
+def solver_stats(solves) -> dict[str, dict[str, Any]]:
+    """Per layer: solves, failures, fallbacks and step-time statistics (ms, build + solve)."""
+    by_layer: dict[str, list] = {}
+    for step in solves:
+        for record in step:
+            by_layer.setdefault(record.layer, []).append(record)
+    stats = {}
+    for layer, records in by_layer.items():
+        times = np.array([r.total_ms for r in records])
+        stats[layer] = {
+            "solves": len(records),
+            "failures": sum(r.failed for r in records),
+            "fallbacks": sum(r.fallback is not None for r in records),
+            "time_ms": {
+                "mean": float(times.mean()),
+                "p50": float(np.percentile(times, 50)),
+                "p95": float(np.percentile(times, 95)),
+                "max": float(times.max()),
+            },
+        }
+    return stats
+
+
+def saving(result: dict[str, Any], baseline: dict[str, Any]) -> dict[str, float]:
+    """Savings of a run against a baseline run (two summaries), as fractions.
+
+    ``soc_drop`` is the paper's measure, (dSOC_base - dSOC) / dSOC_base;
+    ``battery_energy`` the same with the battery energy.
+    """
+    return {
+        "soc_drop": (baseline["soc_drop"] - result["soc_drop"]) / baseline["soc_drop"],
+        "battery_energy": (baseline["battery_energy_Wh"] - result["battery_energy_Wh"]) / baseline["battery_energy_Wh"],
+    }

@@ -1,0 +1,118 @@
+"""One closed loop described by plain options: what the CLI, sweeps and the
+reproduction share.
+
+:class:`RunOptions` holds the options under the CLI's names (without dashes),
+validates them, and :func:`run` builds the controller and simulates.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from nonlinear_ref.errors import ConfigError
+from nonlinear_ref.params import PRESETS
+
+from .controllers import Controller, NoCooling, RuleBased
+from .cycles import DriveCycle
+from .simulate import SimulationResult, simulate
+
+CONTROLLERS = ("none", "rule-based", "single-layer", "two-layer", "nmpc-reference", "offline-optimal")
+PREVIEWS = ("exact", "traffic-flow")
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Options of one closed loop, named as on the command line.
+
+    Parameters
+    ----------
+    cycle : str or DriveCycle
+        Shipped cycle name or CSV path.
+    controller : str
+        One of :data:`CONTROLLERS`.
+    t0, soc0 : float, optional
+        Initial temperature (degC) and SOC; the preset's defaults if omitted.
+    preset : str
+        Parameter preset.
+    horizon : float, optional
+        Single-layer (and reference NMPC) horizon in seconds.
+    solver : str
+        QP backend name (see ``qpbtm solvers``).
+    preview : str
+        ``"exact"`` or ``"traffic-flow"``.
+    ioch : bool
+        Intelligent online constraint handling in the two-layer MPC.
+    horizon_long, dt_long, horizon_short : float
+        Two-layer horizons and scheduling step in seconds.
+    sqp_iters : int
+        QPs per step (1: real-time iteration).
+    """
+
+    cycle: str | DriveCycle = "udds"
+    controller: str = "rule-based"
+    t0: float | None = None
+    soc0: float | None = None
+    preset: str = "amini2018"
+    horizon: float | None = None
+    solver: str = "osqp"
+    preview: str = "exact"
+    ioch: bool = False
+    horizon_long: float = 180.0
+    dt_long: float = 5.0
+    horizon_short: float = 15.0
+    sqp_iters: int = 1
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ConfigError(f"unknown controller {self.controller!r}; available: {', '.join(CONTROLLERS)}")
+        if self.preset not in PRESETS:
+            raise ConfigError(f"unknown preset {self.preset!r}; available: {', '.join(PRESETS)}")
+        if self.preview not in PREVIEWS:
+            raise ConfigError(f"unknown preview {self.preview!r}; available: {', '.join(PREVIEWS)}")
+        for name in ("t0", "soc0", "horizon"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ConfigError(f"{name} must be a finite number, got {value!r}")
+        if not isinstance(self.ioch, bool):
+            raise ConfigError(f"ioch must be true or false, got {self.ioch!r}")
+
+    @classmethod
+    def from_mapping(cls, options: dict[str, Any]) -> RunOptions:
+        """Build from a mapping; an unknown key is an error naming it."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise ConfigError(f"unknown option(s) {', '.join(map(repr, unknown))}; known: {', '.join(sorted(known))}")
+        return cls(**options)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The options as plain values (the cycle by name)."""
+        values = dataclasses.asdict(self)
+        if isinstance(self.cycle, DriveCycle):
+            values["cycle"] = self.cycle.name
+        return values
+
+
+def build_controller(options: RunOptions) -> Controller:
+    """The controller the options describe."""
+    if options.controller == "none":
+        return NoCooling()
+    if options.controller == "rule-based":
+        return RuleBased()
+    raise ConfigError(f"controller {options.controller!r} is not available in this build")
+
+
+def run(options: RunOptions | dict[str, Any]) -> SimulationResult:
+    """Simulate the closed loop that ``options`` describe."""
+    opts = options if isinstance(options, RunOptions) else RunOptions.from_mapping(dict(options))
+    return simulate(
+        opts.cycle,
+        build_controller(opts),
+        preset=opts.preset,
+        t0_C=opts.t0,
+        soc0=opts.soc0,
+        forecast=opts.preview,
+    )
