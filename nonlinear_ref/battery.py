@@ -86,3 +86,64 @@ def operating_point(battery: BatteryParams, temp_C: float, soc: float, power_W: 
         r,
         heat,
     )
+
+
+class RatesJacobian(NamedTuple):
+    """Eqs. (1) and (5) and their partial derivatives, vectorized.
+
+    ``dT_dt`` in K/s and ``dsoc_dt`` in 1/s; ``*_dT`` per kelvin, ``*_dsoc``
+    per unit SOC, ``*_dq`` per watt of Q_dot. ``current_A`` and ``heat_W``
+    are the algebraic variables at the same points.
+    """
+
+    dT_dt: np.ndarray
+    dsoc_dt: np.ndarray
+    dT_dt_dT: np.ndarray
+    dT_dt_dsoc: np.ndarray
+    dT_dt_dq: np.ndarray
+    dsoc_dt_dT: np.ndarray
+    dsoc_dt_dsoc: np.ndarray
+    dsoc_dt_dq: np.ndarray
+    current_A: np.ndarray
+    heat_W: np.ndarray
+
+
+def rates_jacobian(battery: BatteryParams, a_c: float, temp_C, soc, p_trac_W, q_dot_W) -> RatesJacobian:
+    """Right-hand side of the model and its analytic Jacobian in (T, SOC, Q_dot).
+
+    With ``D = sqrt(U_oc^2 - 4 R P)`` implicit differentiation of
+    ``R I^2 - U_oc I + P = 0`` gives ``dI/dU_oc = -I/D``, ``dI/dR = I^2/D``
+    and ``dI/dP = 1/D``; the table derivatives carry these to T and SOC and
+    ``dP/dQ_dot = a_c`` to the input.
+
+    Raises
+    ------
+    PowerLimitError
+        Where the total power ``P_trac + a_c Q_dot`` cannot be delivered.
+    """
+    uoc, uoc_s, uoc_t = battery.ocv_pack.evaluate(soc, temp_C)
+    r, r_s, r_t = battery.r_pack.evaluate(soc, temp_C)
+    power = np.asarray(p_trac_W, dtype=float) + a_c * np.asarray(q_dot_W, dtype=float)
+    current = np.asarray(current_A(power, uoc, r), dtype=float)
+    root = uoc - 2.0 * r * current
+    di_du, di_dr, di_dp = -current / root, current * current / root, 1.0 / root
+    di_dt = di_du * uoc_t + di_dr * r_t
+    di_ds = di_du * uoc_s + di_dr * r_s
+    di_dq = di_dp * a_c
+    heat = current * current * r
+    mc = battery.thermal_capacity_J_per_K
+    cap = battery.capacity_As
+    two_ir = 2.0 * current * r
+    q = np.asarray(q_dot_W, dtype=float)
+    return RatesJacobian(
+        (heat + q) / mc,
+        -current / cap,
+        (two_ir * di_dt + current * current * r_t) / mc,
+        (two_ir * di_ds + current * current * r_s) / mc,
+        (two_ir * di_dq + 1.0) / mc,
+        -di_dt / cap,
+        -di_ds / cap,
+        -di_dq / cap,
+        current,
+        heat,
+    )
