@@ -4,11 +4,23 @@ A forecast answers one question: at control step ``k`` (time ``k`` s), what
 is the mean traction power over each of the next ``n_steps`` blocks of
 ``dt_s`` seconds? Past the end of the cycle the vehicle stands still and
 draws only its auxiliary load.
+
+Three forecasts are available by name through :func:`make_forecast`:
+
+``"exact"``
+    The true future demand (:class:`ExactForecast`, paper Sec. III).
+``"traffic-flow"``
+    The actual speed for the first seconds, merging into the traffic-flow
+    speed V_flow after that (:class:`TrafficFlowForecast`, paper Sec. IV).
+``"noisy"``
+    The exact speed with a seeded error that grows with the look-ahead
+    (:class:`NoisyForecast`), for robustness studies.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -72,11 +84,308 @@ class ExactForecast:
         return block_means(self.p_trac_W, k, n_steps, dt_s, self.standstill_W)
 
 
+@dataclass(frozen=True)
+class TrafficFlowOptions:
+    """Settings of the traffic-flow preview (all in whole seconds).
+
+    Parameters
+    ----------
+    flow_window_s : int
+        Width of the centred moving average that defines V_flow: V_flow(t) is
+        the mean actual speed over the cycle samples s with |s - t| <=
+        flow_window_s / 2 (fewer samples near the start and end of the cycle).
+    exact_s : int
+        Look-ahead over which the preview speed is the actual speed.
+    merge_s : int
+        Duration of the raised-cosine blend from the actual speed into V_flow
+        that follows ``exact_s``.
+    window_s : int
+        Look-ahead covered by the traffic-flow information (250 s in the
+        paper, Fig. 3); beyond it the preview holds the last V_flow value.
+    """
+
+    flow_window_s: int = 90
+    exact_s: int = 5
+    merge_s: int = 10
+    window_s: int = 250
+
+    def __post_init__(self) -> None:
+        _whole_seconds(self, "flow_window_s", minimum=1)
+        _whole_seconds(self, "exact_s", minimum=0)
+        _whole_seconds(self, "merge_s", minimum=1)
+        _whole_seconds(self, "window_s", minimum=1)
+        if self.exact_s + self.merge_s > self.window_s:
+            raise ConfigError(
+                f"exact_s + merge_s = {self.exact_s} + {self.merge_s} s must not exceed window_s = {self.window_s} s"
+            )
+
+
+@dataclass(frozen=True)
+class NoiseOptions:
+    """Settings of the noisy preview.
+
+    Parameters
+    ----------
+    noise_level : float
+        Standard deviation of the relative speed error at long look-ahead
+        (0.1 = 10 % of the speed); 0 gives the exact preview.
+    correlation_s : float
+        Standard deviation (s) of the Gaussian kernel that smooths the error
+        along the cycle, and the time constant of its growth with the
+        look-ahead.
+    seed : int
+        Seed of the random generator; the same seed gives the same previews.
+    """
+
+    noise_level: float = 0.1
+    correlation_s: float = 30.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        level = self.noise_level
+        if isinstance(level, bool) or not isinstance(level, (int, float)) or not (math.isfinite(level) and level >= 0):
+            raise ConfigError(f"noise_level must be a finite number >= 0, got {level!r}")
+        corr = self.correlation_s
+        if isinstance(corr, bool) or not isinstance(corr, (int, float)) or not (math.isfinite(corr) and corr >= 1):
+            raise ConfigError(f"correlation_s must be a finite number of seconds >= 1, got {corr!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+
+
+class TrafficFlowForecast:
+    """Preview built from the traffic-flow speed V_flow (paper Sec. IV, Fig. 3).
+
+    V_flow is the centred moving average of the cycle's speed over
+    ``flow_window_s`` (see :class:`TrafficFlowOptions`): a property of the
+    traffic on the road at each moment of the trip, not of this driver's
+    accelerations. At step ``k`` the preview speed at look-ahead tau (s) is
+
+    * the actual speed for tau <= ``exact_s``,
+    * ``w v + (1 - w) V_flow`` with ``w = (1 + cos(pi (tau - exact_s) / merge_s)) / 2``
+      for ``exact_s`` < tau < ``exact_s + merge_s``,
+    * V_flow up to tau = ``window_s``, the information being refreshed at
+      every step,
+    * V_flow(k + ``window_s``) held constant beyond the window (persistence:
+      the best guess without traffic information),
+
+    and zero after the end of the cycle. The speed is turned into power by
+    :func:`nonlinear_ref.vehicle.traction_power_W`; as with the exact
+    preview, every 1 s interval past the cycle's end draws ``standstill_W``.
+    A smooth speed needs less power than the real one with its accelerations
+    and braking losses: the mismatch that IOCH (Eqs. 18-20) compensates.
+
+    Parameters
+    ----------
+    speed_mps : array_like
+        Actual speed of the cycle at t = 0, 1, 2, ... s.
+    vehicle : VehicleParams
+        The vehicle that turns speed into traction power.
+    options : TrafficFlowOptions, optional
+        Window and merge settings.
+    """
+
+    name = "traffic-flow"
+
+    def __init__(self, speed_mps, vehicle: VehicleParams, options: TrafficFlowOptions | None = None) -> None:
+        self.options = TrafficFlowOptions() if options is None else options
+        if not isinstance(self.options, TrafficFlowOptions):
+            raise ConfigError(f"options must be a TrafficFlowOptions, got {self.options!r}")
+        self.p_exact_W = traction_power_W(vehicle, speed_mps)
+        self.standstill_W = float(vehicle.aux_power_W)
+        speed = np.asarray(speed_mps, dtype=float)
+        self.speed_mps = speed
+        self.v_flow_mps = centred_average(speed, self.options.flow_window_s)
+        opts = self.options
+        n_intervals = self.p_exact_W.size
+        pad = np.zeros(opts.exact_s + opts.merge_s + 1)
+        actual = np.concatenate([speed, pad])
+        flow = np.concatenate([self.v_flow_mps, pad])
+        self.p_flow_W = traction_power_W(vehicle, self.v_flow_mps)
+        self.p_hold_W = traction_power_W(vehicle, np.repeat(self.v_flow_mps, 2))[::2]
+        tau = np.arange(opts.merge_s + 1)
+        weight = 0.5 * (1.0 + np.cos(np.pi * tau / opts.merge_s))
+        at = np.arange(n_intervals)[:, None] + opts.exact_s + tau
+        blended = weight * actual[at] + (1.0 - weight) * flow[at]
+        p_rows = traction_power_W(vehicle, blended.ravel())
+        self.p_merge_W = np.append(p_rows, 0.0).reshape(n_intervals, opts.merge_s + 1)[:, : opts.merge_s]
+        self._weight = weight
+
+    @classmethod
+    def from_cycle(cls, cycle: DriveCycle, vehicle: VehicleParams, **options) -> TrafficFlowForecast:
+        """Traffic-flow preview of a cycle; ``options`` are the fields of :class:`TrafficFlowOptions`."""
+        return cls(cycle.speed_mps, vehicle, _options(TrafficFlowOptions, options))
+
+    def speed_preview_mps(self, k: int, horizon_s: int) -> np.ndarray:
+        """Preview speed at t = k, k + 1, ..., k + horizon_s (``horizon_s + 1`` samples)."""
+        _check_request(k, horizon_s, "horizon_s")
+        opts = self.options
+        last = self.speed_mps.size - 1
+        t = np.arange(k, k + horizon_s + 1)
+        inside = np.minimum(t, last)
+        tau = t - k
+        shifted = np.clip(tau - opts.exact_s, 0, opts.merge_s)
+        weight = self._weight[shifted]
+        flow = self.v_flow_mps[np.minimum(t, min(k + opts.window_s, last))]
+        speed = weight * self.speed_mps[inside] + (1.0 - weight) * flow
+        return np.where(t <= last, speed, 0.0)
+
+    def preview_W(self, k: int, n_steps: int, dt_s: float) -> np.ndarray:
+        """Block means of the traction power of the preview speed."""
+        _check_request(k, n_steps, "n_steps")
+        block = _block_length(dt_s)
+        opts = self.options
+        length = n_steps * block
+        p = np.full(length, self.standstill_W)
+        inside = min(length, max(0, self.p_exact_W.size - k))
+        a = min(opts.exact_s, inside)
+        p[:a] = self.p_exact_W[k : k + a]
+        b = min(opts.exact_s + opts.merge_s, inside)
+        if b > a:
+            p[a:b] = self.p_merge_W[k, : b - a]
+        c = min(opts.window_s, inside)
+        p[b:c] = self.p_flow_W[k + b : k + c]
+        if inside > c:
+            p[c:inside] = self.p_hold_W[k + opts.window_s]
+        return p.reshape(n_steps, block).mean(axis=1)
+
+
+class NoisyForecast:
+    """The exact preview with a seeded speed error that grows with the look-ahead.
+
+    The preview made at step ``k`` for time ``t = k + tau`` uses the speed
+
+    ``v(t) * max(0, 1 + noise_level * g(tau) * z(t))``,
+    ``g(tau) = 1 - (1 + tau / correlation_s) * exp(-tau / correlation_s)``,
+
+    where ``z`` is one stationary Gaussian process of zero mean and unit
+    variance along the cycle: white noise drawn once from ``seed`` and
+    smoothed by a Gaussian kernel of standard deviation ``correlation_s``.
+    The error is zero now and grows smoothly (``g`` starts with zero slope,
+    so the first seconds carry almost no acceleration error); its standard
+    deviation reaches 26 %, 59 % and 96 % of ``noise_level`` times the speed
+    at 1, 2 and 5 ``correlation_s`` ahead. Successive previews
+    share the same underlying error, as successive forecasts from one
+    source would. Stops stay stops (the error is relative). The speed is
+    turned into power by :func:`nonlinear_ref.vehicle.traction_power_W`;
+    intervals past the cycle's end draw ``standstill_W``.
+
+    Parameters
+    ----------
+    speed_mps : array_like
+        Actual speed of the cycle at t = 0, 1, 2, ... s.
+    vehicle : VehicleParams
+        The vehicle that turns speed into traction power.
+    options : NoiseOptions, optional
+        Noise level, correlation time and seed.
+    """
+
+    name = "noisy"
+
+    def __init__(self, speed_mps, vehicle: VehicleParams, options: NoiseOptions | None = None) -> None:
+        self.options = NoiseOptions() if options is None else options
+        if not isinstance(self.options, NoiseOptions):
+            raise ConfigError(f"options must be a NoiseOptions, got {self.options!r}")
+        self.p_exact_W = traction_power_W(vehicle, speed_mps)
+        self.speed_mps = np.asarray(speed_mps, dtype=float)
+        self.standstill_W = float(vehicle.aux_power_W)
+        self.vehicle = vehicle
+        corr = float(self.options.correlation_s)
+        half = math.ceil(4 * corr)
+        kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / corr) ** 2)
+        kernel /= np.sqrt(np.sum(kernel**2))
+        white = np.random.default_rng(self.options.seed).standard_normal(self.speed_mps.size + 2 * half)
+        self.z = np.convolve(white, kernel, mode="valid")
+        lead_s = np.arange(self.speed_mps.size)
+        self._envelope = self.options.noise_level * (1.0 - (1.0 + lead_s / corr) * np.exp(-lead_s / corr))
+        n_intervals = self.p_exact_W.size
+        width = min(_NOISY_TABLE_S, n_intervals)
+        rows = np.stack([self._speed_row(k, width) for k in range(n_intervals)])
+        p_rows = traction_power_W(vehicle, rows.ravel())
+        self._p_table_W = np.append(p_rows, 0.0).reshape(n_intervals, width + 1)[:, :width]
+
+    @classmethod
+    def from_cycle(cls, cycle: DriveCycle, vehicle: VehicleParams, **options) -> NoisyForecast:
+        """Noisy preview of a cycle; ``options`` are the fields of :class:`NoiseOptions`."""
+        return cls(cycle.speed_mps, vehicle, _options(NoiseOptions, options))
+
+    def speed_preview_mps(self, k: int, horizon_s: int) -> np.ndarray:
+        """Preview speed at t = k, k + 1, ..., k + horizon_s (zero after the cycle's end)."""
+        _check_request(k, horizon_s, "horizon_s")
+        return self._speed_row(k, horizon_s)
+
+    def preview_W(self, k: int, n_steps: int, dt_s: float) -> np.ndarray:
+        """Block means of the traction power of the noisy preview speed."""
+        _check_request(k, n_steps, "n_steps")
+        length = n_steps * _block_length(dt_s)
+        inside = min(length, max(0, self.p_exact_W.size - k))
+        p = np.full(length, self.standstill_W)
+        if inside > self._p_table_W.shape[1]:
+            p[:inside] = traction_power_W(self.vehicle, self._speed_row(k, inside))
+        elif inside > 0:
+            p[:inside] = self._p_table_W[k, :inside]
+        return p.reshape(n_steps, -1).mean(axis=1)
+
+    def _speed_row(self, k: int, horizon_s: int) -> np.ndarray:
+        speed = np.zeros(horizon_s + 1)
+        inside = max(0, min(horizon_s + 1, self.speed_mps.size - k))
+        factor = 1.0 + self._envelope[:inside] * self.z[k : k + inside]
+        speed[:inside] = self.speed_mps[k : k + inside] * np.maximum(factor, 0.0)
+        return speed
+
+
+def centred_average(speed_mps, window_s: int) -> np.ndarray:
+    """Mean of a 1 Hz speed over the samples within ``window_s / 2`` of each sample, clipped to the trace."""
+    speed = np.asarray(speed_mps, dtype=float)
+    half = int(window_s) // 2
+    index = np.arange(speed.size)
+    lo = np.maximum(index - half, 0)
+    hi = np.minimum(index + half + 1, speed.size)
+    cumulative = np.concatenate([[0.0], np.cumsum(speed)])
+    return (cumulative[hi] - cumulative[lo]) / (hi - lo)
+
+
+#: Look-ahead (s) of the noisy power table built once; longer previews are computed on demand.
+_NOISY_TABLE_S = 300
+
+#: Names accepted by :func:`make_forecast`.
+FORECASTS = ("exact", "traffic-flow", "noisy")
+
+
 def make_forecast(name: str, cycle: DriveCycle, vehicle: VehicleParams, **options) -> Forecast:
-    """Build a forecast by name for a cycle: ``"exact"`` or ``"traffic-flow"``."""
-    factories = {"exact": ExactForecast.from_cycle}
-    try:
-        factory = factories[name]
-    except KeyError:
-        raise ConfigError(f"unknown forecast {name!r}; available: {', '.join(factories)}") from None
-    return factory(cycle, vehicle, **options)
+    """Build a forecast by name for a cycle: ``"exact"``, ``"traffic-flow"`` or ``"noisy"``.
+
+    ``options`` go to :class:`TrafficFlowOptions` or :class:`NoiseOptions`;
+    the exact preview takes none.
+    """
+    if name == "exact":
+        if options:
+            raise ConfigError(f"the exact preview takes no options, got {', '.join(sorted(options))}")
+        return ExactForecast.from_cycle(cycle, vehicle)
+    if name == "traffic-flow":
+        return TrafficFlowForecast.from_cycle(cycle, vehicle, **options)
+    if name == "noisy":
+        return NoisyForecast.from_cycle(cycle, vehicle, **options)
+    raise ConfigError(f"unknown forecast {name!r}; available: {', '.join(FORECASTS)}")
+
+
+def _options(kind, options: dict):
+    known = [f.name for f in fields(kind)]
+    unknown = sorted(set(options) - set(known))
+    if unknown:
+        raise ConfigError(f"unknown option(s) {', '.join(unknown)} for {kind.__name__}; available: {', '.join(known)}")
+    return kind(**options)
+
+
+def _whole_seconds(options, name: str, minimum: int) -> None:
+    value = getattr(options, name)
+    whole = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not (whole and math.isfinite(value) and float(value).is_integer() and value >= minimum):
+        raise ConfigError(f"{name} must be a whole number of seconds >= {minimum}, got {value!r}")
+    object.__setattr__(options, name, int(value))
+
+
+def _check_request(k: int, count: int, label: str) -> None:
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 0:
+        raise ConfigError(f"a preview starts at a step k >= 0 (an integer), got k = {k!r}")
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+        raise ConfigError(f"{label} must be an integer >= 1, got {label} = {count!r}")
