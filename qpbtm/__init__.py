@@ -19,13 +19,23 @@ from nonlinear_ref.params import PRESETS, Preset, get_preset
 
 from .controllers import Controller, Decision, NoCooling, RuleBased, SolveRecord
 from .cycles import DriveCycle, list_cycles, load_cycle
-from .forecast import ExactForecast, Forecast, make_forecast
+from .forecast import (
+    FORECASTS,
+    ExactForecast,
+    Forecast,
+    NoiseOptions,
+    NoisyForecast,
+    TrafficFlowForecast,
+    TrafficFlowOptions,
+    make_forecast,
+)
 from .metrics import SUMMARY_KEYS, saving
 from .simulate import SimulationResult, simulate
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "FORECASTS",
     "PRESETS",
     "SUMMARY_KEYS",
     "ConfigError",
@@ -36,6 +46,8 @@ __all__ = [
     "ExactForecast",
     "Forecast",
     "NoCooling",
+    "NoiseOptions",
+    "NoisyForecast",
     "ParameterError",
     "PowerLimitError",
     "Preset",
@@ -45,6 +57,8 @@ __all__ = [
     "SolveRecord",
     "SolverError",
     "SolverNotFound",
+    "TrafficFlowForecast",
+    "TrafficFlowOptions",
     "get_preset",
     "list_cycles",
     "load_cycle",
