@@ -31,6 +31,7 @@ from .forecast import (
 )
 from .metrics import SUMMARY_KEYS, saving
 from .simulate import SimulationResult, simulate
+from .sweep import sweep
 
 __version__ = "0.1.0"
 
@@ -65,4 +66,5 @@ __all__ = [
     "make_forecast",
     "saving",
     "simulate",
+    "sweep",
 ]

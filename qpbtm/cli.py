@@ -45,6 +45,17 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--json", type=Path, help="write the summary as JSON")
     sim.add_argument("--csv", type=Path, help="write the per-step log as CSV")
     sim.add_argument("--plot", type=Path, help="write a PNG of the trajectories")
+
+    swp = sub.add_parser("sweep", help="run a grid of closed loops on a process pool or a Dask cluster")
+    swp.add_argument("grid", type=Path, help="TOML file: simulate options (no dashes) -> value or list of values")
+    swp.add_argument(
+        "--executor",
+        default="local",
+        help="local (process pool, default), serial, dask (a LocalCluster) or a scheduler address dask://HOST:PORT",
+    )
+    swp.add_argument("--workers", type=int, help="processes of the local pool or LocalCluster (default: one per core)")
+    swp.add_argument("--out", type=Path, help="results file, .parquet or .csv (rewritten as runs finish)")
+    swp.add_argument("--resume", action="store_true", help="skip the runs already in --out without error")
     return parser
 
 
@@ -108,7 +119,34 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-COMMANDS = {"cycles": _cmd_cycles, "simulate": _cmd_simulate}
+def _cmd_sweep(args) -> int:
+    from nonlinear_ref.errors import ConfigError
+
+    from .sweep import format_results, load_grid, sweep, sweep_to_file
+
+    grid = load_grid(args.grid)
+    if args.resume and args.out is None:
+        raise ConfigError("--resume needs --out, the results file to complete")
+    try:
+        if args.out is None:
+            frame = sweep(grid, args.executor, workers=args.workers, progress=True)
+            new = len(frame)
+        else:
+            frame, new = sweep_to_file(
+                grid, args.out, executor=args.executor, workers=args.workers, resume=args.resume, progress=True
+            )
+    except KeyboardInterrupt:
+        saved = f"; the finished runs are in {args.out}, run again with --resume to complete it" if args.out else ""
+        print(f"qpbtm: interrupted{saved}", file=sys.stderr)
+        return 130
+    print(format_results(frame, grid))
+    failed = int(frame["error"].notna().sum())
+    where = f" -> {args.out}" if args.out else ""
+    print(f"{len(frame)} runs ({new} run now, {len(frame) - new} from before, {failed} failed){where}")
+    return 0
+
+
+COMMANDS = {"cycles": _cmd_cycles, "simulate": _cmd_simulate, "sweep": _cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:
