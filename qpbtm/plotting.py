@@ -2,13 +2,14 @@
 
 The figures are :class:`matplotlib.figure.Figure` objects built without
 pyplot, so they render headless (on the Agg canvas) and leave no global
-figure state behind; save one with ``fig.savefig("run.png")`` or let a
-notebook display it. The allowed ranges of Eq. (11), ``[T_LL, T_UL]`` and
+figure state behind; save one with ``fig.savefig("run.png")``, or leave it
+as a notebook cell's value to see it (it renders itself as PNG). The allowed ranges of Eq. (11), ``[T_LL, T_UL]`` and
 ``[SOC_min, SOC_max]``, are shaded.
 """
 
 from __future__ import annotations
 
+import io
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -22,6 +23,15 @@ if TYPE_CHECKING:
     from .simulate import SimulationResult
 
 _BAND_COLOR = "tab:green"
+
+
+class RunFigure(Figure):
+    """A Figure that shows itself as a PNG in IPython and Jupyter, with or without pyplot."""
+
+    def _repr_png_(self) -> bytes:
+        buffer = io.BytesIO()
+        self.savefig(buffer, format="png", dpi=100)
+        return buffer.getvalue()
 
 
 def plot_run(result: SimulationResult, *, title: str | None = None) -> Figure:
@@ -85,7 +95,7 @@ def plot_runs(
         raise ConfigError(f"plot_runs got {len(runs)} results but {len(names)} labels; give one label per result")
     limits = runs[0].preset.limits
 
-    fig = Figure(figsize=(9.0, 7.5), layout="constrained")
+    fig = RunFigure(figsize=(9.0, 7.5), layout="constrained")
     ax_temp, ax_soc, ax_cool = fig.subplots(3, 1, sharex=True)
     colors = [f"C{i % 10}" for i in range(len(runs))]
 

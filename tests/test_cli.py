@@ -114,6 +114,8 @@ def test_installed_entry_point(tmp_path):
     listing = subprocess.run([qpbtm, "cycles"], capture_output=True, text=True, timeout=120)
     assert listing.returncode == 0, listing.stderr
     assert len(listing.stdout.strip().splitlines()) == 6
-    bad = subprocess.run([qpbtm, "simulate", "--cycle", "udds", "--soc0", "3"], capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        [qpbtm, "simulate", "--cycle", "udds", "--soc0", "3"], capture_output=True, text=True, timeout=120
+    )
     assert bad.returncode == 2
     _one_error_line(bad.stderr, "soc0")

@@ -109,7 +109,9 @@ def test_an_object_without_the_controller_methods_is_rejected():
     assert isinstance(RuleBased(), Controller) and isinstance(NoCooling(), Controller)
 
 
-@pytest.mark.parametrize(("kwargs", "fragment"), [({"deadband_K": -1.0}, "deadband_K"), ({"setpoint_C": np.inf}, "setpoint_C")])
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"), [({"deadband_K": -1.0}, "deadband_K"), ({"setpoint_C": np.inf}, "setpoint_C")]
+)
 def test_bad_thermostat_settings_raise(kwargs, fragment):
     with pytest.raises(ConfigError, match=fragment):
         RuleBased(**kwargs)
@@ -140,6 +142,7 @@ def test_plot_run_draws_three_labelled_panels(udds_rule_based, tmp_path):
     path = tmp_path / "run.png"
     fig.savefig(path, dpi=60)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert fig._repr_png_()[:8] == b"\x89PNG\r\n\x1a\n"  # what a notebook displays
 
 
 def test_plot_runs_overlays_one_line_per_run(udds_rule_based, udds_uncooled):
