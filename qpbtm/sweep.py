@@ -222,7 +222,8 @@ def sweep_to_file(
     sweep keeps the runs it finished. With ``resume``, runs whose key already
     has a row without error in ``out`` are skipped; runs that are missing or
     recorded with an error run again and their rows replace the old ones.
-    Rows of other grids in the file are kept.
+    Rows of other grids in the file are kept. Without ``resume`` an existing
+    file is replaced.
 
     Returns
     -------
@@ -483,7 +484,7 @@ def _open_dask(executor: str, workers: int | None) -> tuple[cf.Executor, Callabl
             threads_per_worker=1,
             processes=True,
             dashboard_address=None,
-            silence_logs=logging.ERROR,
+            silence_logs=logging.CRITICAL,
         )
         client = Client(cluster)
 

@@ -63,6 +63,17 @@ def test_dask_local_cluster_gives_the_serial_numbers(serial_16):
     pd.testing.assert_frame_equal(_physics(on_dask), _physics(serial_16), check_exact=True)
 
 
+def test_dask_scheduler_address_connects_to_a_running_cluster(serial_16):
+    distributed = pytest.importorskip("dask.distributed")
+    grid = {**GRID_16, "t0": [35.0], "soc0": [0.8]}
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None) as cluster:
+        address = cluster.scheduler_address.replace("tcp://", "dask://")
+        frame = qpbtm.sweep(grid, address)
+        assert cluster.status.name == "running"  # a cluster the sweep did not start stays up
+    expected = serial_16[(serial_16["t0"] == 35.0) & (serial_16["soc0"] == 0.8)]
+    pd.testing.assert_frame_equal(_physics(frame), _physics(expected), check_exact=True)
+
+
 def test_process_pool_gives_the_serial_numbers(serial_16):
     with cf.ProcessPoolExecutor(2) as pool:
         pooled = qpbtm.sweep(GRID_16, pool)
@@ -210,6 +221,22 @@ def test_resume_after_an_interrupted_sweep_runs_only_the_missing_keys(tmp_path, 
     ran.clear()
     assert main(["sweep", str(grid_file), "--executor", "serial", "--out", str(out), "--resume"]) == 0
     assert ran == []
+
+
+def test_the_output_file_is_checkpointed_while_the_sweep_runs(tmp_path, monkeypatch):
+    grid = {"cycle": "nycc", "controller": "none", "t0": [34.0, 36.0, 38.0]}
+    out = tmp_path / "results.csv"
+    monkeypatch.setattr(sweep_mod, "CHECKPOINT_INTERVAL_S", 0.0)
+    real_run = runner.run
+    rows_on_disk: list[int] = []
+
+    def observing(options):
+        rows_on_disk.append(len(sweep_mod.read_results(out)) if out.exists() else 0)
+        return real_run(options)
+
+    monkeypatch.setattr(runner, "run", observing)
+    sweep_mod.sweep_to_file(grid, out, executor="serial")
+    assert rows_on_disk == [0, 1, 2]
 
 
 def test_resume_reruns_runs_recorded_with_an_error(tmp_path, monkeypatch):
