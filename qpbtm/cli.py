@@ -27,6 +27,7 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sub.add_parser("cycles", help="list the shipped drive cycles")
+    sub.add_parser("solvers", help="list the installed QP backends")
 
     sim = sub.add_parser("simulate", help="run one closed loop and print its summary")
     sim.add_argument("--cycle", default="udds", help="shipped cycle name or CSV path (default: udds)")
@@ -64,6 +65,14 @@ def _cmd_cycles(args) -> int:
     for name in list_cycles():
         cycle = load_cycle(name)
         print(f"{name:<8} {cycle.duration_s:>10.0f} {cycle.distance_m / 1000:>12.3f}  {cycle.source.split(';')[0]}")
+    return 0
+
+
+def _cmd_solvers(args) -> int:
+    from .qp.backends import available_solvers
+
+    for name in available_solvers():
+        print(name)
     return 0
 
 
@@ -146,7 +155,7 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-COMMANDS = {"cycles": _cmd_cycles, "simulate": _cmd_simulate, "sweep": _cmd_sweep}
+COMMANDS = {"cycles": _cmd_cycles, "solvers": _cmd_solvers, "simulate": _cmd_simulate, "sweep": _cmd_sweep}
 
 
 def main(argv: list[str] | None = None) -> int:

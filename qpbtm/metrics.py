@@ -9,6 +9,11 @@ import numpy as np
 if TYPE_CHECKING:
     from .simulate import SimulationResult
 
+#: Temperatures within this margin above T_UL do not count as a violation: it
+#: keeps a controller that rides the limit to solver accuracy (1e-5 K) from
+#: being charged for violations no sensor could see.
+VIOLATION_TOL_K = 1e-3
+
 #: The keys of :func:`summarize`, in order.
 SUMMARY_KEYS = (
     "cycle",
@@ -37,8 +42,9 @@ def summarize(result: SimulationResult) -> dict[str, Any]:
     Energies integrate the interval means over the control interval:
     ``battery_energy_Wh`` is the integral of U I (traction plus cooling),
     ``cooling_energy_Wh`` that of P_temp. ``violation_s`` counts the time
-    at which the sampled temperature is above ``T_max_C`` of the limits and
-    ``violation_Ks`` integrates the excess, both on the control grid
+    at which the sampled temperature is above ``T_max_C`` of the limits by more
+    than :data:`VIOLATION_TOL_K` and ``violation_Ks`` integrates the excess,
+    both on the control grid
     (rectangle rule on the states at the end of each interval).
     ``trace_miss_s`` is the time with an unmet traction demand.
     """
@@ -58,7 +64,7 @@ def summarize(result: SimulationResult) -> dict[str, Any]:
         "soc_final": float(result.soc[-1]),
         "soc_drop": float(result.soc[0] - result.soc[-1]),
         "T_max_C": float(np.max(result.temp_C)),
-        "violation_s": float(np.count_nonzero(excess > 0) * dt),
+        "violation_s": float(np.count_nonzero(excess > VIOLATION_TOL_K) * dt),
         "violation_Ks": float(np.sum(excess) * dt),
         "trace_miss_s": float(np.count_nonzero(sig["unmet_W"] > 1e-9) * dt),
         "unmet_energy_Wh": float(np.sum(sig["unmet_W"]) * dt / 3600.0),

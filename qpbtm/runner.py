@@ -20,7 +20,7 @@ from .cycles import DriveCycle
 from .simulate import SimulationResult, simulate
 
 CONTROLLERS = ("none", "rule-based", "single-layer", "two-layer", "nmpc-reference", "offline-optimal")
-PREVIEWS = ("exact", "traffic-flow")
+PREVIEWS = ("exact", "traffic-flow", "noisy")
 
 
 @dataclass(frozen=True)
@@ -102,6 +102,11 @@ def build_controller(options: RunOptions) -> Controller:
         return NoCooling()
     if options.controller == "rule-based":
         return RuleBased()
+    if options.controller == "single-layer":
+        from .mpc.single_layer import SingleLayerMPC
+
+        return SingleLayerMPC(180.0 if options.horizon is None else options.horizon, solver=options.solver,
+                              sqp_iters=options.sqp_iters)
     raise ConfigError(f"controller {options.controller!r} is not available in this build")
 
 

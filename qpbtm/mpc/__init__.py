@@ -1,0 +1,1 @@
+"""The MPC controllers: single layer (Eq. 11) and two layers (Sec. IV)."""

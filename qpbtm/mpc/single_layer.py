@@ -1,0 +1,128 @@
+"""Single-layer economic MPC, Eq. (11), as one QP per step.
+
+Each step linearizes the full model (Eqs. 9-10) about the previous plan
+shifted by one step and solves the QP of :mod:`qpbtm.mpc.layer`; with
+``sqp_iters > 1`` it iterates to convergence (SQP). When a solve fails the
+chain of :mod:`qpbtm.mpc.fallback` supplies the input.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from nonlinear_ref.errors import ConfigError
+from nonlinear_ref.params import Preset
+from nonlinear_ref.problem import CostWeights
+
+from ..controllers import Decision, SolveRecord
+from ..forecast import Forecast
+from .fallback import FallbackChain
+from .layer import LayerSpec, Plan, QPLayer
+
+
+def horizon_steps(horizon_s: float, dt_s: float, what: str = "horizon_s") -> int:
+    """Number of steps of ``dt_s`` in ``horizon_s``; both must fit exactly."""
+    if not (isinstance(horizon_s, (int, float)) and math.isfinite(horizon_s) and horizon_s > 0):
+        raise ConfigError(f"{what} must be a positive number of seconds, got {horizon_s!r}")
+    n = round(horizon_s / dt_s)
+    if n < 1 or not math.isclose(n * dt_s, horizon_s, abs_tol=1e-9):
+        raise ConfigError(f"{what} = {horizon_s} s is not a whole multiple of the step {dt_s} s")
+    return int(n)
+
+
+class SingleLayerMPC:
+    """Economic MPC of Eq. (11) solved by successive linearization.
+
+    Parameters
+    ----------
+    horizon_s : float
+        Prediction horizon N * dt in seconds (10-180 s in the paper).
+    solver : str
+        QP backend (see :func:`qpbtm.qp.available_solvers`).
+    solver_options : mapping, optional
+        Backend options, e.g. ``{"eps_abs": 1e-6}`` for OSQP.
+    sqp_iters : int
+        QPs per step: 1 is a real-time iteration, more iterate to ``sqp_tol_W``.
+    sqp_tol_W : float
+        SQP stops when no input moves by more than this between iterations.
+    weights : CostWeights
+        Soft-limit and input-rate weights.
+    prox_kJ_per_kW2 : float
+        Proximal weight about the linearization point. It vanishes at a
+        converged SQP iterate; in a real-time iteration it acts as a trust
+        region that makes OSQP converge on this nearly linear cost (with
+        0.01 OSQP reaches its iteration limit on most UDDS steps).
+    """
+
+    name = "single-layer"
+
+    def __init__(
+        self,
+        horizon_s: float = 180.0,
+        *,
+        solver: str = "osqp",
+        solver_options: Mapping[str, Any] | None = None,
+        sqp_iters: int = 1,
+        sqp_tol_W: float = 1.0,
+        weights: CostWeights = CostWeights(),
+        prox_kJ_per_kW2: float = 1.0,
+    ) -> None:
+        if not isinstance(sqp_iters, int) or isinstance(sqp_iters, bool) or sqp_iters < 1:
+            raise ConfigError(f"sqp_iters must be a positive integer, got {sqp_iters!r}")
+        if not (math.isfinite(sqp_tol_W) and sqp_tol_W > 0):
+            raise ConfigError(f"sqp_tol_W must be positive, got {sqp_tol_W!r}")
+        if not isinstance(weights, CostWeights):
+            raise ConfigError(f"weights must be a CostWeights, got {type(weights).__name__}")
+        self.horizon_s = float(horizon_s)
+        horizon_steps(self.horizon_s, 1.0)
+        self.solver = solver
+        self.solver_options = dict(solver_options or {})
+        self.sqp_iters = sqp_iters
+        self.sqp_tol_W = float(sqp_tol_W)
+        self.weights = weights
+        self.prox_kJ_per_kW2 = float(prox_kJ_per_kW2)
+        self.layer: QPLayer | None = None
+        self.fallback: FallbackChain | None = None
+        self._q_prev_W = 0.0
+
+    def reset(self, preset: Preset, dt_s: float) -> None:
+        """Build the QP (pattern, backend workspace) for this preset and control step."""
+        n = horizon_steps(self.horizon_s, dt_s)
+        spec = LayerSpec(n, float(dt_s), weights=self.weights, prox_kJ_per_kW2=self.prox_kJ_per_kW2)
+        self.dt_s = float(dt_s)
+        self.layer = QPLayer(self.name, spec, preset, "full", self.solver, self.solver_options)
+        self.fallback = FallbackChain(preset)
+        self._q_prev_W = 0.0
+
+    @property
+    def last_plan(self) -> Plan | None:
+        """The plan of the latest step."""
+        return None if self.layer is None else self.layer.last_plan
+
+    def plan(self, temp_C: float, soc: float, preview_W, q_prev_W: float, *, sqp_iters: int | None = None):
+        """Solve the MPC problem for one state and 1 s preview of ``N * dt`` values.
+
+        Returns ``(plan or None, record fields)``; the layer remembers the
+        solution for the next call's linearization and warm start.
+        """
+        if self.layer is None:
+            raise ConfigError("call reset(preset, dt_s) before planning")
+        n, block = self.layer.spec.n_steps, round(self.dt_s)
+        p = np.asarray(preview_W, dtype=float)
+        if p.shape != (n * block,):
+            raise ConfigError(f"preview must hold {n * block} values of 1 s, got shape {p.shape}")
+        return self.layer.solve(
+            temp_C, soc, p.reshape(n, block), q_prev_W, sqp_iters=sqp_iters or self.sqp_iters, sqp_tol_W=self.sqp_tol_W
+        )
+
+    def step(self, k: int, temp_C: float, soc: float, forecast: Forecast) -> Decision:
+        """One control step: plan, apply the first input (or the fallback's)."""
+        n, block = self.layer.spec.n_steps, round(self.dt_s)
+        plan, record = self.plan(temp_C, soc, forecast.preview_W(k, n * block, 1.0), self._q_prev_W)
+        q_dot, record = self.fallback.choose(plan, record, temp_C)
+        self._q_prev_W = q_dot
+        return Decision(q_dot, (SolveRecord(**record),))

@@ -1,0 +1,380 @@
+"""QP solver backends behind one interface, and their registry.
+
+A backend is created once per MPC layer with the layer's first QP
+(:meth:`QPBackend.setup`) and then solves a QP of the same pattern every
+step (:meth:`QPBackend.solve`), warm-started where the solver can be. The
+layers keep ``P`` constant; ``q``, ``A`` and the bounds change.
+
+Names (see :func:`available_solvers`):
+
+- ``osqp``: OSQP's own API, one persistent workspace; each step updates
+  ``q, l, u, Px, Ax`` and warm-starts from the given primal and dual.
+- ``clarabel``: Clarabel's own API; the two-sided rows become zero and
+  nonnegative cones, and the data is updated in place (interior point: no
+  warm start).
+- ``qpsolvers:<name>``: any solver qpsolvers finds installed; the QP is
+  handed over as a :class:`qpsolvers.Problem` every step.
+- ``cvxpy`` / ``cvxpy:<SOLVER>``: the QP written with ``cp.Parameter`` s
+  for every changing number, compiled once, re-solved each step.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+from nonlinear_ref.errors import ConfigError, SolverNotFound
+
+from .problem import SparseQP
+
+INFINITY = 1e20
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """What a backend returns for one solve.
+
+    ``ok`` is True only for a solution the backend reports as solved to its
+    tolerance with finite values.
+    """
+
+    x: np.ndarray | None
+    y: np.ndarray | None
+    status: str
+    ok: bool
+    iterations: int
+    setup_ms: float
+    solve_ms: float
+
+
+class QPBackend(Protocol):
+    """Interface every backend implements."""
+
+    name: str
+
+    def setup(self, qp: SparseQP) -> None:
+        """Prepare for QPs with the pattern of ``qp``."""
+
+    def solve(self, qp: SparseQP, x0: np.ndarray | None = None, y0: np.ndarray | None = None) -> QPResult:
+        """Solve ``qp`` (same pattern as at setup), warm-started from ``x0``, ``y0``."""
+
+
+def _finite_result(x, y, status: str, solved: bool, iterations: int, setup_ms: float, solve_ms: float) -> QPResult:
+    ok = solved and x is not None and bool(np.all(np.isfinite(x)))
+    return QPResult(x, y, status, ok, int(iterations), setup_ms, solve_ms)
+
+
+class OsqpBackend:
+    """OSQP with a persistent workspace (default settings tuned for the scaled MPC QPs)."""
+
+    name = "osqp"
+    DEFAULTS: Mapping[str, Any] = {
+        "eps_abs": 1e-5,
+        "eps_rel": 1e-5,
+        "max_iter": 4000,
+        "polishing": True,
+        "warm_starting": True,
+        "verbose": False,
+    }
+
+    def __init__(self, options: Mapping[str, Any] | None = None) -> None:
+        import osqp
+
+        self._osqp = osqp
+        self.options = {**self.DEFAULTS, **dict(options or {})}
+        self._solver = None
+
+    def setup(self, qp: SparseQP) -> None:
+        """Check the options; the workspace is created with the first QP's numbers.
+
+        OSQP computes its problem scaling at setup, so it must see real data.
+        """
+        probe = self._osqp.OSQP()
+        try:
+            probe.setup(sp.csc_matrix((1, 1)), np.zeros(1), sp.csc_matrix(np.ones((1, 1))), -np.ones(1), np.ones(1),
+                        **self.options)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"invalid OSQP option in {sorted(self.options)}: {exc}") from exc
+        self._solver = None
+
+    def solve(self, qp: SparseQP, x0=None, y0=None) -> QPResult:
+        """Update the data in place (create the workspace on the first call), warm-start, solve."""
+        tic = time.perf_counter()
+        if self._solver is None:
+            self._solver = self._osqp.OSQP()
+            self._solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **self.options)
+        else:
+            self._solver.update(q=qp.q, l=qp.l, u=qp.u, Ax=qp.A.data)
+        if x0 is not None:
+            self._solver.warm_start(x=x0, y=y0)
+        update_ms = 1e3 * (time.perf_counter() - tic)
+        res = self._solver.solve(raise_error=False)
+        info = res.info
+        solved = info.status == "solved"
+        return _finite_result(
+            res.x, res.y, info.status, solved, info.iter, update_ms + 1e3 * info.setup_time, 1e3 * info.solve_time
+        )
+
+    def retry(self, qp: SparseQP) -> QPResult:
+        """Fallback solve: cold start, ten times the iterations; "solved inaccurate" is accepted."""
+        self._solver.update_settings(max_iter=10 * int(self.options["max_iter"]))
+        self._solver.warm_start(x=np.zeros(qp.n_variables), y=np.zeros(qp.n_constraints))
+        res = self._solver.solve(raise_error=False)
+        self._solver.update_settings(max_iter=int(self.options["max_iter"]))
+        info = res.info
+        solved = info.status in ("solved", "solved inaccurate")
+        return _finite_result(res.x, res.y, info.status, solved, info.iter, 1e3 * info.setup_time, 1e3 * info.solve_time)
+
+
+class ClarabelBackend:
+    """Clarabel's direct API with in-place data updates."""
+
+    name = "clarabel"
+    DEFAULTS: Mapping[str, Any] = {"verbose": False, "tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8}
+
+    def __init__(self, options: Mapping[str, Any] | None = None) -> None:
+        import clarabel
+
+        self._clarabel = clarabel
+        self.options = {**self.DEFAULTS, **dict(options or {})}
+        self._solver = None
+
+    def setup(self, qp: SparseQP) -> None:
+        """Fix the cone layout: equality rows, then finite upper and finite lower rows."""
+        l, u = qp.l, qp.u
+        eq = np.flatnonzero(l == u)
+        up = np.flatnonzero((l != u) & (u < INFINITY))
+        lo = np.flatnonzero((l != u) & (l > -INFINITY))
+        self._eq, self._up, self._lo = eq, up, lo
+        marked = qp.A.copy()
+        marked.data = np.arange(1, marked.nnz + 1, dtype=float)
+        stacked = sp.vstack([marked[eq], marked[up], -marked[lo]]).tocsc()
+        stacked.sort_indices()
+        self._source = np.abs(stacked.data).astype(np.int64) - 1
+        self._sign = np.sign(stacked.data)
+        self._conic_A = stacked
+        settings = self._clarabel.DefaultSettings()
+        settings.presolve_enable = False
+        settings.input_sparse_dropzeros = False
+        for key, value in self.options.items():
+            if not hasattr(settings, key):
+                raise ConfigError(f"unknown Clarabel option {key!r}")
+            setattr(settings, key, value)
+        self._settings = settings
+        self._cones = [c for c in (self._zero(eq.size), self._nonneg(up.size + lo.size)) if c is not None]
+        self._solver = None
+
+    def _zero(self, n):
+        return self._clarabel.ZeroConeT(n) if n else None
+
+    def _nonneg(self, n):
+        return self._clarabel.NonnegativeConeT(n) if n else None
+
+    def _conic_data(self, qp: SparseQP):
+        a_data = self._sign * qp.A.data[self._source]
+        b = np.concatenate([qp.u[self._eq], qp.u[self._up], -qp.l[self._lo]])
+        return a_data, b
+
+    def solve(self, qp: SparseQP, x0=None, y0=None) -> QPResult:
+        """Update in place (or build on the first call) and solve."""
+        tic = time.perf_counter()
+        a_data, b = self._conic_data(qp)
+        if self._solver is None:
+            A = self._conic_A.copy()
+            A.data = a_data
+            self._solver = self._clarabel.DefaultSolver(qp.P, qp.q, A, b, self._cones, self._settings)
+        else:
+            self._solver.update(q=qp.q, A=a_data, b=b)
+        setup_ms = 1e3 * (time.perf_counter() - tic)
+        sol = self._solver.solve()
+        status = str(sol.status)
+        x = np.asarray(sol.x)
+        solved = status in ("Solved", "SolverStatus.Solved")
+        return _finite_result(x, None, status, solved, sol.iterations, setup_ms, 1e3 * sol.solve_time)
+
+
+class QpsolversBackend:
+    """Any solver qpsolvers finds installed, through :class:`qpsolvers.Problem`."""
+
+    def __init__(self, solver: str, options: Mapping[str, Any] | None = None) -> None:
+        import qpsolvers
+
+        self._qpsolvers = qpsolvers
+        self.solver = solver
+        self.name = f"qpsolvers:{solver}"
+        self.options = dict(options or {})
+
+    def setup(self, qp: SparseQP) -> None:
+        """Fix which rows are equalities and which bounds are finite."""
+        l, u = qp.l, qp.u
+        self._eq = np.flatnonzero(l == u)
+        self._up = np.flatnonzero((l != u) & (u < INFINITY))
+        self._lo = np.flatnonzero((l != u) & (l > -INFINITY))
+
+    def solve(self, qp: SparseQP, x0=None, y0=None) -> QPResult:
+        """Build the qpsolvers problem and solve it."""
+        tic = time.perf_counter()
+        A = qp.A
+        G = sp.vstack([A[self._up], -A[self._lo]]).tocsc()
+        h = np.concatenate([qp.u[self._up], -qp.l[self._lo]])
+        problem = self._qpsolvers.Problem(
+            qp.full_P(), qp.q, G, h, A[self._eq].tocsc() if self._eq.size else None, qp.u[self._eq] if self._eq.size else None
+        )
+        build_ms = 1e3 * (time.perf_counter() - tic)
+        tic = time.perf_counter()
+        try:
+            solution = self._qpsolvers.solve_problem(problem, solver=self.solver, initvals=x0, **self.options)
+        except self._qpsolvers.ParamError as exc:
+            raise ConfigError(f"invalid option for {self.name}: {exc}") from exc
+        except (self._qpsolvers.SolverError, ValueError, ArithmeticError) as exc:
+            return QPResult(None, None, f"error: {exc}", False, 0, build_ms, 1e3 * (time.perf_counter() - tic))
+        solve_ms = 1e3 * (time.perf_counter() - tic)
+        iterations = _extra_iterations(solution.extras)
+        found = bool(solution.found)
+        return _finite_result(solution.x, None, "solved" if found else "not found", found, iterations, build_ms, solve_ms)
+
+
+def _extra_iterations(extras: Mapping[str, Any]) -> int:
+    for key in ("iter", "iterations", "iter_count", "nb_iter"):
+        value = extras.get(key)
+        if isinstance(value, (int, np.integer)):
+            return int(value)
+    info = extras.get("info")
+    for key in ("iter", "iterations"):
+        value = getattr(info, key, None)
+        if isinstance(value, (int, np.integer)):
+            return int(value)
+    return 0
+
+
+class CvxpyBackend:
+    """The QP as a parametrized CVXPY problem, compiled once.
+
+    ``A x`` is written as a constant scatter matrix times
+    ``multiply(a, x[cols])`` with the parameter ``a`` holding the nonzeros,
+    so every changing number is a ``cp.Parameter`` and the problem stays DPP.
+    """
+
+    def __init__(self, solver: str | None = None, options: Mapping[str, Any] | None = None) -> None:
+        import cvxpy as cp
+
+        self._cp = cp
+        self.solver = solver
+        self.name = "cvxpy" if solver is None else f"cvxpy:{solver}"
+        self.options = dict(options or {})
+
+    def setup(self, qp: SparseQP) -> None:
+        """Write and compile the parametrized problem."""
+        cp = self._cp
+        n = qp.n_variables
+        A = qp.A.tocoo()
+        self._a_order = np.lexsort((A.col, A.row))
+        rows, cols = A.row[self._a_order], A.col[self._a_order]
+        scatter = sp.csr_matrix((np.ones(rows.size), (rows, np.arange(rows.size))), shape=(qp.n_constraints, rows.size))
+        x = cp.Variable(n)
+        self._a = cp.Parameter(rows.size)
+        self._q = cp.Parameter(n)
+        ax = scatter @ cp.multiply(self._a, x[cols])
+        l, u = qp.l, qp.u
+        eq = np.flatnonzero(l == u)
+        up = np.flatnonzero((l != u) & (u < INFINITY))
+        lo = np.flatnonzero((l != u) & (l > -INFINITY))
+        self._rows = (eq, up, lo)
+        self._b_eq, self._b_up, self._b_lo = (cp.Parameter(idx.size) for idx in self._rows)
+        constraints = []
+        if eq.size:
+            constraints.append(ax[eq] == self._b_eq)
+        if up.size:
+            constraints.append(ax[up] <= self._b_up)
+        if lo.size:
+            constraints.append(ax[lo] >= self._b_lo)
+        self._P = qp.P.copy()
+        objective = 0.5 * cp.quad_form(x, cp.psd_wrap(qp.full_P())) + self._q @ x
+        self._problem = cp.Problem(cp.Minimize(objective), constraints)
+        self._x = x
+        self._compiled = False
+
+    def solve(self, qp: SparseQP, x0=None, y0=None) -> QPResult:
+        """Set the parameters and re-solve."""
+        cp = self._cp
+        if qp.P.nnz != self._P.nnz or not np.array_equal(qp.P.data, self._P.data):
+            raise ConfigError("the cvxpy backend needs a constant P; this layer changes P between steps")
+        tic = time.perf_counter()
+        A = qp.A.tocoo()
+        self._a.value = A.data[self._a_order]
+        self._q.value = qp.q
+        eq, up, lo = self._rows
+        self._b_eq.value = qp.u[eq]
+        self._b_up.value = qp.u[up]
+        self._b_lo.value = qp.l[lo]
+        set_ms = 1e3 * (time.perf_counter() - tic)
+        tic = time.perf_counter()
+        try:
+            self._problem.solve(solver=self.solver, warm_start=True, **self.options)
+        except cp.error.SolverError as exc:
+            return QPResult(None, None, f"error: {exc}", False, 0, set_ms, 1e3 * (time.perf_counter() - tic))
+        except TypeError as exc:
+            raise ConfigError(f"invalid option for {self.name}: {exc}") from exc
+        wall_ms = 1e3 * (time.perf_counter() - tic)
+        stats = self._problem.solver_stats
+        compile_ms = 0.0 if self._compiled else wall_ms - 1e3 * (stats.solve_time or 0.0)
+        self._compiled = True
+        status = str(self._problem.status)
+        x = None if self._x.value is None else np.asarray(self._x.value)
+        solve_ms = wall_ms - compile_ms
+        return _finite_result(x, None, status, status == cp.OPTIMAL, stats.num_iters or 0, set_ms + compile_ms, solve_ms)
+
+
+def _cvxpy_solvers() -> list[str]:
+    try:
+        import cvxpy as cp
+    except ImportError:
+        return []
+    qp_capable = {"OSQP", "CLARABEL", "SCS", "ECOS", "PIQP", "PROXQP", "DAQP", "HIGHS", "GUROBI", "MOSEK", "CPLEX", "XPRESS"}
+    return sorted(set(cp.installed_solvers()) & qp_capable)
+
+
+def _qpsolvers_solvers() -> list[str]:
+    try:
+        import qpsolvers
+    except ImportError:
+        return []
+    return sorted(qpsolvers.available_solvers)
+
+
+def available_solvers() -> list[str]:
+    """Names of every backend usable on this machine."""
+    names = ["osqp", "clarabel"]
+    names += [f"qpsolvers:{s}" for s in _qpsolvers_solvers()]
+    cvx = _cvxpy_solvers()
+    if cvx:
+        names += ["cvxpy"] + [f"cvxpy:{s}" for s in cvx]
+    return names
+
+
+def make_backend(name: str, options: Mapping[str, Any] | None = None) -> QPBackend:
+    """Create the backend called ``name`` with solver ``options``.
+
+    Raises
+    ------
+    SolverNotFound
+        For an unknown or uninstalled backend; the message lists the installed ones.
+    """
+    if options is not None and not isinstance(options, Mapping):
+        raise ConfigError(f"solver options must be a mapping of option name to value, got {type(options).__name__}")
+    if not isinstance(name, str) or name not in available_solvers():
+        raise SolverNotFound(f"unknown or uninstalled QP solver {name!r}; installed: {', '.join(available_solvers())}")
+    if name == "osqp":
+        return OsqpBackend(options)
+    if name == "clarabel":
+        return ClarabelBackend(options)
+    family, _, solver = name.partition(":")
+    if family == "qpsolvers":
+        return QpsolversBackend(solver, options)
+    return CvxpyBackend(solver or None, options)
+
