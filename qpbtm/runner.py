@@ -107,6 +107,11 @@ def build_controller(options: RunOptions) -> Controller:
 
         return SingleLayerMPC(180.0 if options.horizon is None else options.horizon, solver=options.solver,
                               sqp_iters=options.sqp_iters)
+    if options.controller == "two-layer":
+        from .mpc.two_layer import TwoLayerMPC
+
+        return TwoLayerMPC(options.horizon_long, options.dt_long, options.horizon_short, ioch=options.ioch,
+                           solver=options.solver)
     raise ConfigError(f"controller {options.controller!r} is not available in this build")
 
 

@@ -1,0 +1,186 @@
+"""Two-layer MPC of Sec. IV: a long, coarse scheduling layer and a short piloting layer.
+
+- Scheduling layer (Eq. 16): every ``tau = T_l / T_s`` control steps, the
+  economic problem over ``H_l`` on the Taylor-simplified model (Eqs. 12-13)
+  at step ``T_l``; optionally with IOCH (Eqs. 18-20). Its predicted states
+  are the references ``T*``, ``SOC*``.
+- Piloting layer: every control step, tracking of ``T*`` and ``SOC*`` over
+  ``H_s`` on the full model at ``T_s``, with input bounds only.
+
+The references are piecewise constant: over each scheduling step
+``(t_i, t_i + T_l]`` the piloting layer tracks the state the schedule plans
+for the end of that step. References are kept in absolute time, so between
+two scheduling solves the piloting layer moves along the same schedule.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from nonlinear_ref.errors import ConfigError
+from nonlinear_ref.params import Preset
+from nonlinear_ref.problem import CostWeights
+
+from ..controllers import Decision, SolveRecord
+from ..forecast import Forecast
+from .fallback import FallbackChain
+from .layer import LayerSpec, Plan, QPLayer
+from .single_layer import horizon_steps
+
+
+class TwoLayerMPC:
+    """Scheduling + piloting MPC, optionally with intelligent online constraint handling.
+
+    Parameters
+    ----------
+    horizon_long_s, dt_long_s : float
+        Scheduling horizon H_l and step T_l (180 s and 5 s in the paper).
+    horizon_short_s : float
+        Piloting horizon H_s (15 s); its step is the control interval T_s.
+    ioch : bool
+        Add the IOCH slack of Eqs. (18)-(19) to the scheduling layer.
+    ioch_gamma_kJ_per_K2 : float
+        gamma of Eq. (18).
+    solver : str
+        QP backend of both layers.
+    solver_options : mapping, optional
+        Backend options.
+    weights : CostWeights
+        Soft-limit and input-rate weights of the scheduling layer.
+    prox_kJ_per_kW2 : float
+        Proximal weight of both layers (see :class:`SingleLayerMPC`).
+    track_temp_per_K2, track_soc_per_pct2 : float
+        Piloting weights on (T - T*)^2 and (100 SOC - 100 SOC*)^2; the paper's
+        w1 is their ratio.
+    """
+
+    name = "two-layer"
+
+    def __init__(
+        self,
+        horizon_long_s: float = 180.0,
+        dt_long_s: float = 5.0,
+        horizon_short_s: float = 15.0,
+        *,
+        ioch: bool = False,
+        ioch_gamma_kJ_per_K2: float = 100.0,
+        solver: str = "osqp",
+        solver_options: Mapping[str, Any] | None = None,
+        weights: CostWeights = CostWeights(),
+        prox_kJ_per_kW2: float = 1.0,
+        track_temp_per_K2: float = 1.0,
+        track_soc_per_pct2: float = 1.0,
+    ) -> None:
+        if not isinstance(ioch, bool):
+            raise ConfigError(f"ioch must be True or False, got {ioch!r}")
+        if not (isinstance(dt_long_s, (int, float)) and math.isfinite(dt_long_s) and dt_long_s > 0):
+            raise ConfigError(f"dt_long_s must be a positive number of seconds, got {dt_long_s!r}")
+        horizon_steps(horizon_long_s, dt_long_s, "horizon_long_s")
+        horizon_steps(horizon_short_s, 1.0, "horizon_short_s")
+        if horizon_short_s > horizon_long_s:
+            raise ConfigError(
+                f"horizon_short_s = {horizon_short_s} s is longer than horizon_long_s = {horizon_long_s} s"
+            )
+        self.horizon_long_s = float(horizon_long_s)
+        self.dt_long_s = float(dt_long_s)
+        self.horizon_short_s = float(horizon_short_s)
+        self.ioch = ioch
+        self.ioch_gamma_kJ_per_K2 = float(ioch_gamma_kJ_per_K2)
+        self.solver = solver
+        self.solver_options = dict(solver_options or {})
+        self.weights = weights
+        self.prox_kJ_per_kW2 = float(prox_kJ_per_kW2)
+        self.track_temp_per_K2 = float(track_temp_per_K2)
+        self.track_soc_per_pct2 = float(track_soc_per_pct2)
+        self.scheduling: QPLayer | None = None
+        self.piloting: QPLayer | None = None
+
+    def reset(self, preset: Preset, dt_s: float) -> None:
+        """Build both layers' QPs for this preset and control step T_s."""
+        tau = self.dt_long_s / dt_s
+        if tau < 1 or not math.isclose(tau, round(tau), abs_tol=1e-9):
+            raise ConfigError(f"dt_long_s = {self.dt_long_s} s must be a whole multiple of the control step {dt_s} s")
+        self.dt_s = float(dt_s)
+        self.tau = round(tau)
+        n_long = horizon_steps(self.horizon_long_s, self.dt_long_s, "horizon_long_s")
+        n_short = horizon_steps(self.horizon_short_s, dt_s, "horizon_short_s")
+        scheduling = LayerSpec(
+            n_long,
+            self.dt_long_s,
+            ioch=self.ioch,
+            weights=self.weights,
+            prox_kJ_per_kW2=self.prox_kJ_per_kW2,
+            ioch_gamma_kJ_per_K2=self.ioch_gamma_kJ_per_K2,
+        )
+        piloting = LayerSpec(
+            n_short,
+            float(dt_s),
+            economic=False,
+            tracking=True,
+            weights=self.weights,
+            prox_kJ_per_kW2=self.prox_kJ_per_kW2,
+            track_temp_per_K2=self.track_temp_per_K2,
+            track_soc_per_pct2=self.track_soc_per_pct2,
+        )
+        self.scheduling = QPLayer("scheduling", scheduling, preset, "taylor", self.solver, self.solver_options)
+        self.piloting = QPLayer("piloting", piloting, preset, "full", self.solver, self.solver_options)
+        self.fallback = FallbackChain(preset)
+        self._t_ul = preset.limits.T_max_C
+        self._schedule: tuple[float, Plan] | None = None  # (start time in s, plan)
+        self._steps = 0
+        self._q_prev_W = 0.0
+
+    @property
+    def schedule(self) -> tuple[float, Plan] | None:
+        """The current schedule: its start time (s) and the scheduling plan."""
+        return self._schedule
+
+    def references(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Piecewise-constant T*, SOC* at ``t_s + 1 .. t_s + H_s`` (control steps)."""
+        start, plan = self._schedule
+        times = t_s + self.dt_s * np.arange(1, self.piloting.spec.n_steps + 1)
+        index = np.clip(np.ceil((times - start) / self.dt_long_s - 1e-9).astype(int), 1, plan.temp_C.size - 1)
+        return plan.temp_C[index], plan.soc[index]
+
+    def step(self, k: int, temp_C: float, soc: float, forecast: Forecast) -> Decision:
+        """Schedule every tau steps, pilot every step, apply the piloting input."""
+        records = []
+        t_s = float(k)
+        if self._steps % self.tau == 0:
+            records.append(self._reschedule(t_s, temp_C, soc, forecast))
+        self._steps += 1
+        if self._schedule is None:
+            q_dot, record = self.fallback.choose(None, _no_schedule_record(), temp_C)
+            self._q_prev_W = q_dot
+            return Decision(q_dot, (*records, SolveRecord(**record)))
+        n_short = self.piloting.spec.n_steps
+        preview = forecast.preview_W(k, n_short, 1.0).reshape(n_short, 1)
+        plan, record = self.piloting.solve(temp_C, soc, preview, self._q_prev_W, reference=self.references(t_s))
+        q_dot, record = self.fallback.choose(plan, record, temp_C)
+        self._q_prev_W = q_dot
+        return Decision(q_dot, (*records, SolveRecord(**record)))
+
+    def _reschedule(self, t_s: float, temp_C: float, soc: float, forecast: Forecast) -> SolveRecord:
+        n_long = self.scheduling.spec.n_steps
+        preview = forecast.preview_W(int(t_s), n_long * self.tau, 1.0).reshape(n_long, self.tau)
+        violation_K = max(temp_C - self._t_ul, 0.0)  # delta of Eq. (20)
+        plan, record = self.scheduling.solve(temp_C, soc, preview, self._q_prev_W, violation_K=violation_K)
+        if plan is not None:
+            self._schedule = (t_s, plan)
+            return SolveRecord(**record)
+        record["failed"] = True
+        if self._schedule is not None and t_s < self._schedule[0] + self.horizon_long_s - self.horizon_short_s:
+            record["fallback"] = "shifted-plan"
+        else:
+            self._schedule = None
+            record["fallback"] = "rule-based"
+        return SolveRecord(**record)
+
+
+def _no_schedule_record() -> dict:
+    return {"layer": "piloting", "status": "no schedule", "iterations": 0, "setup_ms": 0.0, "solve_ms": 0.0,
+            "total_ms": 0.0}
