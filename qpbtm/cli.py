@@ -36,7 +36,7 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--soc0", type=float, help="initial SOC, 0..1 (default: the preset's, 0.8)")
     sim.add_argument("--preset", default="amini2018")
     sim.add_argument("--horizon", type=float, help="single-layer MPC horizon in seconds")
-    sim.add_argument("--solver", default="osqp", help="QP backend (see `qpbtm solvers`)")
+    sim.add_argument("--solver", default="clarabel", help="QP backend (default: clarabel; see `qpbtm solvers`)")
     sim.add_argument("--preview", default="exact", choices=PREVIEWS)
     sim.add_argument("--ioch", action="store_true", help="two-layer MPC with online constraint handling")
     sim.add_argument("--horizon-long", type=float, default=180.0, help="scheduling-layer horizon in seconds")

@@ -64,7 +64,7 @@ class SingleLayerMPC:
         self,
         horizon_s: float = 180.0,
         *,
-        solver: str = "osqp",
+        solver: str = "clarabel",
         solver_options: Mapping[str, Any] | None = None,
         sqp_iters: int = 1,
         sqp_tol_W: float = 1.0,

@@ -68,7 +68,7 @@ class TwoLayerMPC:
         *,
         ioch: bool = False,
         ioch_gamma_kJ_per_K2: float = 100.0,
-        solver: str = "osqp",
+        solver: str = "clarabel",
         solver_options: Mapping[str, Any] | None = None,
         weights: CostWeights = CostWeights(),
         prox_kJ_per_kW2: float = 1.0,

@@ -74,11 +74,12 @@ class OsqpBackend:
 
     name = "osqp"
     DEFAULTS: Mapping[str, Any] = {
-        "eps_abs": 1e-5,
-        "eps_rel": 1e-5,
+        "eps_abs": 1e-4,
+        "eps_rel": 1e-4,
         "max_iter": 4000,
         "polishing": True,
         "warm_starting": True,
+        "adaptive_rho_interval": 25,  # by iterations, not by timing: reproducible runs
         "verbose": False,
     }
 
@@ -121,14 +122,31 @@ class OsqpBackend:
         )
 
     def retry(self, qp: SparseQP) -> QPResult:
-        """Fallback solve: cold start, ten times the iterations; "solved inaccurate" is accepted."""
-        self._solver.update_settings(max_iter=10 * int(self.options["max_iter"]))
-        self._solver.warm_start(x=np.zeros(qp.n_variables), y=np.zeros(qp.n_constraints))
+        """Fallback solve: a fresh workspace, ten times the iterations, tolerances ten times looser.
+
+        A fresh setup drops the step size rho that OSQP adapted over earlier
+        steps; with it and the looser tolerance OSQP gets through the
+        degenerate, nearly linear QPs on which it stalls (at the end of a cycle,
+        when nothing needs cooling). "solved inaccurate" is accepted.
+        """
+        tic = time.perf_counter()
+        patient = {
+            **self.options,
+            "max_iter": 10 * int(self.options["max_iter"]),
+            "eps_abs": 10 * float(self.options["eps_abs"]),
+            "eps_rel": 10 * float(self.options["eps_rel"]),
+        }
+        self._solver = self._osqp.OSQP()
+        self._solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **patient)
+        setup_ms = 1e3 * (time.perf_counter() - tic)
         res = self._solver.solve(raise_error=False)
-        self._solver.update_settings(max_iter=int(self.options["max_iter"]))
+        self._solver.update_settings(
+            max_iter=int(self.options["max_iter"]), eps_abs=float(self.options["eps_abs"]),
+            eps_rel=float(self.options["eps_rel"])
+        )
         info = res.info
         solved = info.status in ("solved", "solved inaccurate")
-        return _finite_result(res.x, res.y, info.status, solved, info.iter, 1e3 * info.setup_time, 1e3 * info.solve_time)
+        return _finite_result(res.x, res.y, info.status, solved, info.iter, setup_ms, 1e3 * info.solve_time)
 
 
 class ClarabelBackend:
