@@ -53,7 +53,7 @@ OPTION_NAMES = tuple(f.name for f in dataclasses.fields(runner.RunOptions))
 #: Summary keys renamed in the result because an option has the same name.
 RENAMED_SUMMARY_KEYS = {name: f"summary_{name}" for name in SUMMARY_KEYS if name in OPTION_NAMES}
 
-#: Totals over all solver layers, given next to the ``solver`` JSON column.
+#: Totals over all solver layers, given next to the ``summary_solver`` JSON column.
 SOLVER_TOTALS = ("solves", "solver_failures", "solver_fallbacks")
 
 #: File suffixes :func:`write_results` and :func:`read_results` accept.
@@ -87,9 +87,13 @@ def run_key(options: Mapping[str, Any]) -> str:
     """The stable key of one run.
 
     The first 16 hex digits of the SHA-256 of the run's canonical JSON: every
-    option (defaults filled in), names sorted, numbers as floats (so ``35``
-    and ``35.0`` are the same run). It depends neither on the order of the
-    mapping nor on the process, so it identifies a run across sessions.
+    option, defaults filled in, names sorted, compact separators, numbers as
+    floats (so ``35`` and ``35.0`` are the same run, and so are an option
+    left out and one given at its default). It depends neither on the order
+    of the mapping nor on the process. Because the defaults are part of it, a
+    changed default or a new :class:`~qpbtm.runner.RunOptions` field gives
+    new keys: ``--resume`` then reruns those runs instead of mixing two
+    configurations under one key.
     """
     unknown = sorted(set(options) - set(OPTION_NAMES))
     if unknown:

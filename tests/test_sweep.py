@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import concurrent.futures as cf
+import dataclasses
+import hashlib
 import importlib
 import json
 import multiprocessing
@@ -131,11 +133,17 @@ def test_a_crashed_worker_process_gives_error_rows_not_the_end_of_the_sweep(monk
 
 def test_keys_are_stable_and_independent_of_order_and_spelling():
     key = sweep_mod.run_key
-    # pinned: a changed key would make --resume rerun every stored sweep
-    assert key({"cycle": "udds", "controller": "rule-based", "t0": 35.0}) == "58c110b3eb2b1c67"
-    assert key({"t0": 35, "controller": "rule-based", "cycle": "udds"}) == "58c110b3eb2b1c67"
-    assert key({"cycle": "udds", "controller": "rule-based", "t0": 35.0, "preset": "amini2018"}) == "58c110b3eb2b1c67"
-    assert key({"cycle": "udds", "controller": "rule-based", "t0": 35.5}) != "58c110b3eb2b1c67"
+    options = {"cycle": "nycc", "controller": "none", "t0": 35.0}
+    # the documented recipe, computed independently: sorted compact JSON of every option, numbers as floats
+    full = {f.name: f.default for f in dataclasses.fields(runner.RunOptions)} | options
+    canonical = {k: float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v for k, v in full.items()}
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"))
+    expected = hashlib.sha256(text.encode()).hexdigest()[:16]
+    assert key(options) == expected
+    assert key({"t0": 35, "controller": "none", "cycle": "nycc"}) == expected
+    assert key({**options, "preset": "amini2018", "sqp_iters": 1}) == expected
+    assert key({**options, "t0": 35.5}) != expected
+    assert key({**options, "ioch": True}) != expected
     keys = list(sweep_mod.expand_grid(GRID_16))
     assert len(set(keys)) == 16
     reordered = dict(reversed(list(GRID_16.items())))
