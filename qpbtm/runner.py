@@ -112,6 +112,16 @@ def build_controller(options: RunOptions) -> Controller:
 
         return TwoLayerMPC(options.horizon_long, options.dt_long, options.horizon_short, ioch=options.ioch,
                            solver=options.solver)
+    if options.controller == "nmpc-reference":
+        from .mpc.reference import NmpcReferenceController
+
+        if options.horizon is None:
+            raise ConfigError("controller 'nmpc-reference' needs a horizon in seconds (e.g. --horizon 30)")
+        return NmpcReferenceController(options.horizon)
+    if options.controller == "offline-optimal":
+        from .mpc.reference import OfflineOptimalController
+
+        return OfflineOptimalController()
     raise ConfigError(f"controller {options.controller!r} is not available in this build")
 
 
