@@ -157,16 +157,16 @@ class TwoLayerMPC:
             q_dot, record = self.fallback.choose(None, _no_schedule_record(), temp_C)
             self._q_prev_W = q_dot
             return Decision(q_dot, (*records, SolveRecord(**record)))
-        n_short = self.piloting.spec.n_steps
-        preview = forecast.preview_W(k, n_short, 1.0).reshape(n_short, 1)
+        n_short, block = self.piloting.spec.n_steps, round(self.dt_s)
+        preview = forecast.preview_W(k, n_short * block, 1.0).reshape(n_short, block)
         plan, record = self.piloting.solve(temp_C, soc, preview, self._q_prev_W, reference=self.references(t_s))
         q_dot, record = self.fallback.choose(plan, record, temp_C)
         self._q_prev_W = q_dot
         return Decision(q_dot, (*records, SolveRecord(**record)))
 
     def _reschedule(self, t_s: float, temp_C: float, soc: float, forecast: Forecast) -> SolveRecord:
-        n_long = self.scheduling.spec.n_steps
-        preview = forecast.preview_W(int(t_s), n_long * self.tau, 1.0).reshape(n_long, self.tau)
+        n_long, block = self.scheduling.spec.n_steps, round(self.dt_long_s)
+        preview = forecast.preview_W(int(t_s), n_long * block, 1.0).reshape(n_long, block)
         violation_K = max(temp_C - self._t_ul, 0.0)  # delta of Eq. (20)
         plan, record = self.scheduling.solve(temp_C, soc, preview, self._q_prev_W, violation_K=violation_K)
         if plan is not None:
