@@ -57,6 +57,12 @@ def _parser() -> argparse.ArgumentParser:
     swp.add_argument("--workers", type=int, help="processes of the local pool or LocalCluster (default: one per core)")
     swp.add_argument("--out", type=Path, help="results file, .parquet or .csv (rewritten as runs finish)")
     swp.add_argument("--resume", action="store_true", help="skip the runs already in --out without error")
+
+    rep = sub.add_parser("reproduce", help="run the paper's experiments; write report.md, results.json and figures")
+    rep.add_argument("--out", type=Path, default=Path("results"), help="output directory (default: results)")
+    rep.add_argument("--quick", action="store_true", help="a subset: N = 10 and 180, UDDS only (about two minutes)")
+    rep.add_argument("--solver", help="QP backend of the MPC runs (default: clarabel; see `qpbtm solvers`)")
+    rep.add_argument("--jobs", type=int, help="runs at a time on a process pool (default: one per core, at most 4)")
     return parser
 
 
@@ -155,7 +161,28 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
-COMMANDS = {"cycles": _cmd_cycles, "solvers": _cmd_solvers, "simulate": _cmd_simulate, "sweep": _cmd_sweep}
+def _cmd_reproduce(args) -> int:
+    import time
+
+    from .reproduce import CLAIMS, reproduce
+
+    started = time.perf_counter()
+    done = reproduce(args.out, quick=args.quick, solver=args.solver, progress=True, jobs=args.jobs)
+    verdicts = {True: "holds", False: "does not hold", None: "not evaluated"}
+    for claim in CLAIMS:
+        print(f"{claim}  {verdicts[done.claims[claim]]:<14} {done.evidence[claim]}")
+    print(f"{done.meta['runs']} runs in {done.meta['runs_wall_s']:.0f} s ({time.perf_counter() - started:.0f} s in "
+          f"all); report: {args.out / 'report.md'}, {len(done.files) - 2} figures and results.json in {args.out}")
+    return 0
+
+
+COMMANDS = {
+    "cycles": _cmd_cycles,
+    "solvers": _cmd_solvers,
+    "simulate": _cmd_simulate,
+    "sweep": _cmd_sweep,
+    "reproduce": _cmd_reproduce,
+}
 
 
 def main(argv: list[str] | None = None) -> int:
