@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -27,10 +28,22 @@ from .tables import SocTempTable, load_table
 AMINI2018_R_SCALE = 4.212
 
 
+def is_finite_real(value) -> bool:
+    """True for a finite real number, numpy scalars included (a bool is not one)."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _real(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not is_finite_real(value):
+            raise ParameterError(f"{type(obj).__name__}.{name} must be a finite number, got {value!r}")
+
+
 def _positive(obj, *names: str) -> None:
     for name in names:
         value = getattr(obj, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        if not (is_finite_real(value) and value > 0):
             raise ParameterError(f"{type(obj).__name__}.{name} must be a positive finite number, got {value!r}")
 
 
@@ -75,6 +88,11 @@ class BatteryParams:
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ParameterError(f"BatteryParams.{name} must be a positive integer, got {value!r}")
         _positive(self, "mass_kg", "specific_heat_J_per_kgK", "capacity_Ah", "r_scale", "cell_voltage_min_V")
+        for name in ("ocv_cell", "r_cell"):
+            if not isinstance(getattr(self, name), SocTempTable):
+                raise ParameterError(
+                    f"BatteryParams.{name} must be a SocTempTable, got {type(getattr(self, name)).__name__}"
+                )
         if np.any(self.r_cell.values <= 0):
             raise ParameterError("BatteryParams.r_cell must be positive everywhere")
         if np.any(np.diff(self.ocv_cell.values, axis=0) <= 0):
@@ -156,7 +174,8 @@ class VehicleParams:
             "regen_a",
             "regen_b_per_mph",
         )
-        if not (math.isfinite(self.rolling_coefficient) and self.rolling_coefficient >= 0):
+        _real(self, "rolling_coefficient", "transmission_efficiency", "regen_max", "aux_power_W")
+        if not self.rolling_coefficient >= 0:
             raise ParameterError(f"VehicleParams.rolling_coefficient must be >= 0, got {self.rolling_coefficient!r}")
         for name in ("transmission_efficiency", "regen_max"):
             value = getattr(self, name)
@@ -167,7 +186,7 @@ class VehicleParams:
             raise ParameterError("VehicleParams.motor_load_fraction must be strictly increasing, one per efficiency")
         if np.any(eff <= 0) or np.any(eff > 1):
             raise ParameterError(f"VehicleParams.motor_efficiency must lie in (0, 1], got {self.motor_efficiency}")
-        if not (math.isfinite(self.aux_power_W) and self.aux_power_W >= 0):
+        if not self.aux_power_W >= 0:
             raise ParameterError(f"VehicleParams.aux_power_W must be >= 0, got {self.aux_power_W!r}")
 
 
@@ -183,10 +202,9 @@ class CoolingParams:
     q_dot_max_W: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.a_c) and self.a_c < 0):
+        _real(self, "a_c", "q_dot_min_W", "q_dot_max_W")
+        if not self.a_c < 0:
             raise ParameterError(f"CoolingParams.a_c must be negative (P_temp = a_c * Q_dot >= 0), got {self.a_c!r}")
-        if not (math.isfinite(self.q_dot_min_W) and math.isfinite(self.q_dot_max_W)):
-            raise ParameterError("CoolingParams Q_dot bounds must be finite")
         if not self.q_dot_min_W < self.q_dot_max_W <= 0:
             raise ParameterError(
                 f"CoolingParams needs q_dot_min_W < q_dot_max_W <= 0, got {self.q_dot_min_W} and {self.q_dot_max_W}"
@@ -207,7 +225,8 @@ class Limits:
     soc_max: float = 0.90
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.T_min_C) and math.isfinite(self.T_max_C) and self.T_min_C < self.T_max_C):
+        _real(self, "T_min_C", "T_max_C", "soc_min", "soc_max")
+        if not self.T_min_C < self.T_max_C:
             raise ParameterError(f"Limits need T_min_C < T_max_C, got {self.T_min_C} and {self.T_max_C}")
         if not 0 <= self.soc_min < self.soc_max <= 1:
             raise ParameterError(f"Limits need 0 <= soc_min < soc_max <= 1, got {self.soc_min} and {self.soc_max}")
@@ -225,8 +244,25 @@ class Preset:
     t0_C: float = 35.0
     soc0: float = 0.8
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str):
+            raise ParameterError(f"Preset.name must be a string, got {self.name!r}")
+        for name, kind in (("battery", BatteryParams), ("vehicle", VehicleParams), ("cooling", CoolingParams),
+                           ("limits", Limits)):
+            if not isinstance(getattr(self, name), kind):
+                raise ParameterError(
+                    f"Preset.{name} must be a {kind.__name__}, got {type(getattr(self, name)).__name__}"
+                )
+        _real(self, "t0_C", "soc0")
+        if not 0 <= self.soc0 <= 1:
+            raise ParameterError(f"Preset.soc0 must lie in [0, 1], got {self.soc0!r}")
+
     def replace(self, **changes) -> Preset:
-        """Copy with some fields changed (``dataclasses.replace``)."""
+        """Copy with some fields changed (``dataclasses.replace``); an unknown field is an error naming it."""
+        known = [f.name for f in dataclasses.fields(self)]
+        unknown = sorted(set(changes) - set(known))
+        if unknown:
+            raise ParameterError(f"Preset has no field(s) {', '.join(map(repr, unknown))}; fields: {', '.join(known)}")
         return dataclasses.replace(self, **changes)
 
 

@@ -41,14 +41,22 @@ class SocTempTable:
     unit: str = ""
 
     def __post_init__(self) -> None:
-        soc = np.asarray(self.soc, dtype=float)
-        temp = np.asarray(self.temp_C, dtype=float)
-        vals = np.asarray(self.values, dtype=float)
+        arrays = {}
+        for name in ("soc", "temp_C", "values"):
+            try:
+                arrays[name] = np.asarray(getattr(self, name), dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise ParameterError(f"table {name} must be numbers, got {getattr(self, name)!r}") from exc
+        soc, temp, vals = arrays["soc"], arrays["temp_C"], arrays["values"]
         for name, axis in (("soc", soc), ("temp_C", temp)):
             if axis.ndim != 1 or axis.size < 2:
-                raise ParameterError(f"table axis {name} needs at least 2 breakpoints, got {axis.size}")
+                raise ParameterError(
+                    f"table axis {name} needs at least 2 breakpoints in one dimension, got shape {axis.shape}"
+                )
             if not np.all(np.diff(axis) > 0):
                 raise ParameterError(f"table axis {name} must be strictly increasing, got {axis.tolist()}")
+        if soc[0] < 0 or soc[-1] > 1:
+            raise ParameterError(f"table axis soc must lie in [0, 1], got {soc[0]}..{soc[-1]}")
         if vals.shape != (soc.size, temp.size):
             raise ParameterError(
                 f"table values have shape {vals.shape}, expected {(soc.size, temp.size)} (soc x temp_C)"

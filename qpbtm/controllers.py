@@ -7,15 +7,48 @@ the next interval plus a record of every optimization it ran.
 
 from __future__ import annotations
 
-import math
+import difflib
+import functools
+import inspect
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 from nonlinear_ref.errors import ConfigError
-from nonlinear_ref.params import Preset
+from nonlinear_ref.params import Preset, is_finite_real
 
 if TYPE_CHECKING:
     from .forecast import Forecast
+
+
+def checked_keywords(func):
+    """Decorator: an unknown keyword argument of ``func`` becomes a :class:`ConfigError`.
+
+    The message names the unknown keyword, the closest accepted one and all
+    accepted ones, so a typo such as ``t0=`` for ``t0_C=`` is caught with the
+    same exception type as any other bad configuration.
+    """
+    parameters = inspect.signature(func).parameters
+    accepted = [
+        name
+        for name, p in parameters.items()
+        if name != "self" and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+    ]
+    label = func.__qualname__.removesuffix(".__init__")
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        unknown = [name for name in kwargs if name not in accepted]
+        if unknown:
+            named = []
+            for name in unknown:
+                guess = difflib.get_close_matches(name, accepted, n=1)
+                named.append(f"{name!r} (did you mean {guess[0]!r}?)" if guess else repr(name))
+            raise ConfigError(
+                f"{label}() got unknown keyword argument(s) {', '.join(named)}; accepted: {', '.join(accepted)}"
+            )
+        return func(*args, **kwargs)
+
+    return wrapper
 
 
 @dataclass(frozen=True)
@@ -104,10 +137,11 @@ class RuleBased:
 
     name = "rule-based"
 
+    @checked_keywords
     def __init__(self, setpoint_C: float = 35.0, deadband_K: float = 0.5) -> None:
-        if not math.isfinite(setpoint_C):
+        if not is_finite_real(setpoint_C):
             raise ConfigError(f"setpoint_C must be finite, got {setpoint_C!r}")
-        if not (math.isfinite(deadband_K) and deadband_K >= 0):
+        if not (is_finite_real(deadband_K) and deadband_K >= 0):
             raise ConfigError(f"deadband_K must be >= 0, got {deadband_K!r}")
         self.setpoint_C = float(setpoint_C)
         self.deadband_K = float(deadband_K)

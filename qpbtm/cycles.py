@@ -50,7 +50,12 @@ class DriveCycle:
     time_s: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
-        speed = np.asarray(self.speed_mps, dtype=float)
+        try:
+            speed = np.asarray(self.speed_mps, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise CycleError(
+                f"cycle {self.name!r}: speed_mps must be numbers in m/s, got {self.speed_mps!r:.80}"
+            ) from exc
         _check_speed(speed, self.name)
         speed.setflags(write=False)
         object.__setattr__(self, "speed_mps", speed)
@@ -106,7 +111,11 @@ def load_cycle(name_or_path: str | Path | DriveCycle) -> DriveCycle:
         raise CycleError(f"unknown cycle {key!r}; shipped cycles: {', '.join(SHIPPED_CYCLES)} (or a path to a CSV file)")
     if not path.is_file():
         raise CycleError(f"cycle file {key!r} does not exist")
-    time, speed = _parse_csv(path.read_text(), key)
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise CycleError(f"cycle file {key!r} is not a text CSV file ({exc.reason} at byte {exc.start})") from exc
+    time, speed = _parse_csv(text, key)
     return DriveCycle(path.stem, _to_1hz(time, speed, key), f"file {path}")
 
 
@@ -155,7 +164,9 @@ def _to_1hz(time: np.ndarray, speed: np.ndarray, label: str) -> np.ndarray:
 
 
 def _check_speed(speed: np.ndarray, label: str) -> None:
-    if speed.ndim != 1 or speed.size < 2:
+    if speed.ndim != 1:
+        raise CycleError(f"cycle {label!r} needs a one-dimensional speed trace, got shape {speed.shape}")
+    if speed.size < 2:
         raise CycleError(f"cycle {label!r} needs at least 2 speed samples, got {speed.size}")
     bad = ~np.isfinite(speed)
     if np.any(bad):

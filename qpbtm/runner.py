@@ -8,12 +8,12 @@ validates them, and :func:`run` builds the controller and simulates.
 from __future__ import annotations
 
 import dataclasses
-import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
 from nonlinear_ref.errors import ConfigError
-from nonlinear_ref.params import PRESETS
+from nonlinear_ref.params import PRESETS, is_finite_real
 
 from .controllers import Controller, NoCooling, RuleBased
 from .cycles import DriveCycle
@@ -68,14 +68,20 @@ class RunOptions:
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ConfigError(f"unknown controller {self.controller!r}; available: {', '.join(CONTROLLERS)}")
-        if self.preset not in PRESETS:
+        if not isinstance(self.preset, str) or self.preset not in PRESETS:
             raise ConfigError(f"unknown preset {self.preset!r}; available: {', '.join(PRESETS)}")
-        if self.preview not in PREVIEWS:
+        if not isinstance(self.preview, str) or self.preview not in PREVIEWS:
             raise ConfigError(f"unknown preview {self.preview!r}; available: {', '.join(PREVIEWS)}")
-        for name in ("t0", "soc0", "horizon"):
+        if not isinstance(self.cycle, (str, os.PathLike, DriveCycle)):
+            raise ConfigError(f"cycle must be a shipped cycle name, a CSV path or a DriveCycle, got {self.cycle!r}")
+        for name in ("t0", "soc0", "horizon", "horizon_long", "dt_long", "horizon_short"):
             value = getattr(self, name)
-            if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+            if not ((value is None and name in ("t0", "soc0", "horizon")) or is_finite_real(value)):
                 raise ConfigError(f"{name} must be a finite number, got {value!r}")
+        if not isinstance(self.solver, str):
+            raise ConfigError(f"solver must be a backend name (see `qpbtm solvers`), got {self.solver!r}")
+        if not isinstance(self.sqp_iters, int) or isinstance(self.sqp_iters, bool) or self.sqp_iters < 1:
+            raise ConfigError(f"sqp_iters must be a positive integer, got {self.sqp_iters!r}")
         if not isinstance(self.ioch, bool):
             raise ConfigError(f"ioch must be true or false, got {self.ioch!r}")
 

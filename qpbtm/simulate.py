@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -11,12 +10,12 @@ from typing import Any
 import numpy as np
 
 from nonlinear_ref.errors import ConfigError
-from nonlinear_ref.params import Preset, get_preset
+from nonlinear_ref.params import Preset, get_preset, is_finite_real
 from nonlinear_ref.plant import BatteryPlant
 from nonlinear_ref.vehicle import traction_power_W
 
 from . import metrics
-from .controllers import Controller, SolveRecord
+from .controllers import Controller, SolveRecord, checked_keywords
 from .cycles import DriveCycle, load_cycle
 from .forecast import Forecast, make_forecast
 
@@ -89,6 +88,7 @@ class SimulationResult:
         return frame
 
 
+@checked_keywords
 def simulate(
     cycle: str | Path | DriveCycle,
     controller: Controller,
@@ -112,6 +112,10 @@ def simulate(
         Model parameters (``"amini2018"`` by default).
     t0_C, soc0 : float, optional
         Initial temperature and SOC; the preset's defaults when omitted.
+        ``soc0`` must lie in [0, 1]. ``t0_C`` may lie up to 20 K beyond the
+        temperature range of the resistance table (0-45 degC for the shipped
+        packs, so -20..65 degC is accepted); outside a table's grid the model
+        holds the table's edge values (the OCV table covers 10-40 degC).
     forecast : str or Forecast
         ``"exact"``, ``"traffic-flow"``, or a forecast object.
     dt_s : float
@@ -122,6 +126,14 @@ def simulate(
     Returns
     -------
     SimulationResult
+
+    Raises
+    ------
+    ConfigError
+        For a bad initial state, control interval, forecast or controller,
+        or an unknown keyword argument (the message names the closest one).
+    CycleError, ParameterError
+        For a bad cycle or an unknown preset.
     """
     started = time.perf_counter()
     drive = load_cycle(cycle)
@@ -129,8 +141,10 @@ def simulate(
     t0 = params.t0_C if t0_C is None else t0_C
     s0 = params.soc0 if soc0 is None else soc0
     _check_initial_state(params, t0, s0)
-    if not (isinstance(dt_s, (int, float)) and dt_s >= 1 and float(dt_s).is_integer()):
+    if not (is_finite_real(dt_s) and dt_s >= 1 and float(dt_s).is_integer()):
         raise ConfigError(f"dt_s must be a whole number of seconds >= 1, got {dt_s!r}")
+    if isinstance(controller, type):
+        raise ConfigError(f"controller must be an instance, e.g. {controller.__name__}(), not the class itself")
     if not isinstance(controller, Controller):
         raise ConfigError(f"controller {controller!r} does not implement reset(preset, dt_s) and step(k, T, SOC, forecast)")
     p_demand = traction_power_W(params.vehicle, drive.speed_mps)
@@ -139,6 +153,8 @@ def simulate(
     p_interval = p_demand[: n * block].reshape(n, block).mean(axis=1)
     if n < 1:
         raise ConfigError(f"cycle {drive.name!r} ({drive.duration_s:.0f} s) is shorter than one control interval ({dt_s} s)")
+    if not isinstance(forecast, (str, Forecast)):
+        raise ConfigError(f"forecast must be a name ('exact', 'traffic-flow', 'noisy') or a Forecast, got {forecast!r}")
     preview = make_forecast(forecast, drive, params.vehicle) if isinstance(forecast, str) else forecast
     plant = BatteryPlant(params, substeps_per_s)
     controller.reset(params, float(dt_s))
@@ -176,10 +192,10 @@ def simulate(
 
 
 def _check_initial_state(params: Preset, t0_C, soc0) -> None:
-    if not (isinstance(soc0, (int, float)) and math.isfinite(soc0) and 0.0 <= soc0 <= 1.0):
+    if not (is_finite_real(soc0) and 0.0 <= soc0 <= 1.0):
         raise ConfigError(f"soc0 must lie in [0, 1], got {soc0!r}")
     temps = params.battery.r_cell.temp_C
-    if not (isinstance(t0_C, (int, float)) and math.isfinite(t0_C)):
+    if not is_finite_real(t0_C):
         raise ConfigError(f"t0_C must be a finite temperature in degC, got {t0_C!r}")
     low, high = float(temps[0]) - 20.0, float(temps[-1]) + 20.0
     if not low <= t0_C <= high:

@@ -30,7 +30,7 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from nonlinear_ref.errors import ConfigError
+from nonlinear_ref.errors import ConfigError, QpbtmError, SolverError
 from nonlinear_ref.params import Preset
 from nonlinear_ref.problem import CostWeights, economic_cost_kJ, euler_rollout
 
@@ -40,6 +40,10 @@ from ..qp.problem import SparsePattern, SparseQP
 
 KW = 1e3
 PCT = 100.0
+#: A solution whose inputs lie outside the actuator range by more than this
+#: fraction of the range (30 W for the 3 kW cooler) is a failed solve; the
+#: inputs of an accepted one are clipped to the range.
+BOUND_TOL = 0.01
 
 
 @dataclass(frozen=True)
@@ -343,8 +347,14 @@ class QPLayer:
         models = {"full": FullModel, "taylor": TaylorModel}
         self.model = models[model](preset, spec.dt_s)
         self.qp = HorizonQP(spec, preset)
+        self.solver_options = dict(solver_options or {})
         self.backend: QPBackend = make_backend(solver, solver_options)
-        self.backend.setup(self.qp.qp)
+        try:
+            self.backend.setup(self.qp.qp)
+        except QpbtmError:
+            raise
+        except Exception as exc:
+            raise self._unsurvivable(exc, "setup") from exc
         self._last: tuple | None = None  # primal, dual, and the state they are relative to
         self.last_plan: Plan | None = None
 
@@ -399,7 +409,7 @@ class QPLayer:
         for done in range(1, sqp_iters + 1):
             lin = self.model.linearize(point[0], point[1], point[2], p_blocks_W)
             qp = self.qp.update(temp0_C, soc0, lin, point, q_prev_W, reference, violation_K)
-            result = self.backend.solve(qp, x_warm, y_warm)
+            result = self._call(self.backend.solve, qp, x_warm, y_warm)
             if not result.ok:
                 failed_status = failed_status or result.status
                 result = self._retry(qp, result)
@@ -441,4 +451,62 @@ class QPLayer:
     def _retry(self, qp: SparseQP, failed: QPResult) -> QPResult:
         """First fallback: the backend's patient re-solve, where it has one."""
         retry = getattr(self.backend, "retry", None)
-        return failed if retry is None else retry(qp)
+        return failed if retry is None else self._call(retry, qp)
+
+    def _call(self, method, qp: SparseQP, *warm) -> QPResult:
+        """Run a backend solve; a numerical failure of any form becomes a failed :class:`QPResult`.
+
+        An exception (other than a TypeError or AttributeError, which
+        :meth:`_unsurvivable` turns into an error), a result claiming success
+        with a non-finite or wrongly shaped solution, or inputs far outside
+        the actuator range (:data:`BOUND_TOL`) are failed solves that the
+        fallback chain handles.
+        """
+        tic = time.perf_counter()
+        try:
+            result = method(qp, *warm)
+        except QpbtmError:
+            raise
+        except (TypeError, AttributeError) as exc:
+            raise self._unsurvivable(exc, "solve") from exc
+        except Exception as exc:
+            elapsed_ms = 1e3 * (time.perf_counter() - tic)
+            return QPResult(None, None, f"error: {type(exc).__name__}: {exc}", False, 0, 0.0, elapsed_ms)
+        if not isinstance(result, QPResult):
+            return QPResult(None, None, f"error: backend returned {type(result).__name__}", False, 0, 0.0, 0.0)
+        problem = self._invalid(result) if result.ok else None
+        if problem is None:
+            return result
+        return QPResult(None, None, f"{result.status} but {problem}", False, result.iterations, result.setup_ms,
+                        result.solve_ms)
+
+    def _invalid(self, result: QPResult) -> str | None:
+        """Why a result reported as solved is unusable, or None if it is usable."""
+        x, y = result.x, result.y
+        if x is None or np.shape(x) != (self.qp.n_var,):
+            return f"the solution has shape {np.shape(x)}, expected ({self.qp.n_var},)"
+        if not np.all(np.isfinite(x)):
+            return "the solution is not finite"
+        if y is not None and (np.shape(y) != (self.qp.n_row,) or not np.all(np.isfinite(y))):
+            return f"the dual has shape {np.shape(y)} or is not finite, expected ({self.qp.n_row},) finite values"
+        cool = self.preset.cooling
+        tol_kW = BOUND_TOL * (cool.q_dot_max_W - cool.q_dot_min_W) / KW
+        u = np.asarray(x)[self.qp._block("u")]
+        if np.any(u < cool.q_dot_min_W / KW - tol_kW) or np.any(u > cool.q_dot_max_W / KW + tol_kW):
+            return (
+                f"Q_dot {KW * u.min():.0f}..{KW * u.max():.0f} W lies outside "
+                f"[{cool.q_dot_min_W}, {cool.q_dot_max_W}] W"
+            )
+        return None
+
+    def _unsurvivable(self, exc: Exception, during: str) -> QpbtmError:
+        """The error for a backend failure that no fallback can fix.
+
+        A TypeError or AttributeError is how solvers reject an unknown or
+        mistyped option; with options given it is a configuration error,
+        without it a defect of the backend.
+        """
+        what = f"QP backend {self.backend.name!r} of layer {self.name!r} failed during {during}"
+        if self.solver_options:
+            return ConfigError(f"{what}; check solver_options {self.solver_options!r}: {type(exc).__name__}: {exc}")
+        return SolverError(f"{what}: {type(exc).__name__}: {exc}")

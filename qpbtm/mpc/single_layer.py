@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 
 from nonlinear_ref.errors import ConfigError
-from nonlinear_ref.params import Preset
+from nonlinear_ref.params import Preset, is_finite_real
 from nonlinear_ref.problem import CostWeights
 
-from ..controllers import Decision, SolveRecord
+from ..controllers import Decision, SolveRecord, checked_keywords
 from ..forecast import Forecast
 from .fallback import FallbackChain
 from .layer import LayerSpec, Plan, QPLayer
@@ -26,12 +26,22 @@ from .layer import LayerSpec, Plan, QPLayer
 
 def horizon_steps(horizon_s: float, dt_s: float, what: str = "horizon_s") -> int:
     """Number of steps of ``dt_s`` in ``horizon_s``; both must fit exactly."""
-    if not (isinstance(horizon_s, (int, float)) and math.isfinite(horizon_s) and horizon_s > 0):
+    if not (is_finite_real(horizon_s) and horizon_s > 0):
         raise ConfigError(f"{what} must be a positive number of seconds, got {horizon_s!r}")
     n = round(horizon_s / dt_s)
     if n < 1 or not math.isclose(n * dt_s, horizon_s, abs_tol=1e-9):
         raise ConfigError(f"{what} = {horizon_s} s is not a whole multiple of the step {dt_s} s")
     return int(n)
+
+
+def check_solver(solver, solver_options) -> None:
+    """Check the types of a controller's ``solver`` and ``solver_options`` (the names are checked at reset)."""
+    if not isinstance(solver, str):
+        raise ConfigError(f"solver must be a backend name such as 'clarabel' or 'osqp', got {solver!r}")
+    if solver_options is not None and not isinstance(solver_options, Mapping):
+        raise ConfigError(
+            f"solver_options must be a mapping of option name to value, got {type(solver_options).__name__}"
+        )
 
 
 class SingleLayerMPC:
@@ -60,6 +70,7 @@ class SingleLayerMPC:
 
     name = "single-layer"
 
+    @checked_keywords
     def __init__(
         self,
         horizon_s: float = 180.0,
@@ -73,12 +84,15 @@ class SingleLayerMPC:
     ) -> None:
         if not isinstance(sqp_iters, int) or isinstance(sqp_iters, bool) or sqp_iters < 1:
             raise ConfigError(f"sqp_iters must be a positive integer, got {sqp_iters!r}")
-        if not (math.isfinite(sqp_tol_W) and sqp_tol_W > 0):
+        if not (is_finite_real(sqp_tol_W) and sqp_tol_W > 0):
             raise ConfigError(f"sqp_tol_W must be positive, got {sqp_tol_W!r}")
         if not isinstance(weights, CostWeights):
             raise ConfigError(f"weights must be a CostWeights, got {type(weights).__name__}")
+        if not (is_finite_real(prox_kJ_per_kW2) and prox_kJ_per_kW2 >= 0):
+            raise ConfigError(f"prox_kJ_per_kW2 must be a finite number >= 0, got {prox_kJ_per_kW2!r}")
+        check_solver(solver, solver_options)
+        horizon_steps(horizon_s, 1.0)
         self.horizon_s = float(horizon_s)
-        horizon_steps(self.horizon_s, 1.0)
         self.solver = solver
         self.solver_options = dict(solver_options or {})
         self.sqp_iters = sqp_iters
@@ -121,6 +135,8 @@ class SingleLayerMPC:
 
     def step(self, k: int, temp_C: float, soc: float, forecast: Forecast) -> Decision:
         """One control step: plan, apply the first input (or the fallback's)."""
+        if self.layer is None:
+            raise ConfigError("call reset(preset, dt_s) before step()")
         n, block = self.layer.spec.n_steps, round(self.dt_s)
         plan, record = self.plan(temp_C, soc, forecast.preview_W(k, n * block, 1.0), self._q_prev_W)
         q_dot, record = self.fallback.choose(plan, record, temp_C)

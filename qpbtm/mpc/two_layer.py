@@ -22,14 +22,14 @@ from typing import Any
 import numpy as np
 
 from nonlinear_ref.errors import ConfigError
-from nonlinear_ref.params import Preset
+from nonlinear_ref.params import Preset, is_finite_real
 from nonlinear_ref.problem import CostWeights
 
-from ..controllers import Decision, SolveRecord
+from ..controllers import Decision, SolveRecord, checked_keywords
 from ..forecast import Forecast
 from .fallback import FallbackChain
 from .layer import LayerSpec, Plan, QPLayer
-from .single_layer import horizon_steps
+from .single_layer import check_solver, horizon_steps
 
 
 class TwoLayerMPC:
@@ -60,6 +60,7 @@ class TwoLayerMPC:
 
     name = "two-layer"
 
+    @checked_keywords
     def __init__(
         self,
         horizon_long_s: float = 180.0,
@@ -77,7 +78,7 @@ class TwoLayerMPC:
     ) -> None:
         if not isinstance(ioch, bool):
             raise ConfigError(f"ioch must be True or False, got {ioch!r}")
-        if not (isinstance(dt_long_s, (int, float)) and math.isfinite(dt_long_s) and dt_long_s > 0):
+        if not (is_finite_real(dt_long_s) and dt_long_s > 0):
             raise ConfigError(f"dt_long_s must be a positive number of seconds, got {dt_long_s!r}")
         horizon_steps(horizon_long_s, dt_long_s, "horizon_long_s")
         horizon_steps(horizon_short_s, 1.0, "horizon_short_s")
@@ -85,6 +86,13 @@ class TwoLayerMPC:
             raise ConfigError(
                 f"horizon_short_s = {horizon_short_s} s is longer than horizon_long_s = {horizon_long_s} s"
             )
+        if not isinstance(weights, CostWeights):
+            raise ConfigError(f"weights must be a CostWeights, got {type(weights).__name__}")
+        for name, value in (("ioch_gamma_kJ_per_K2", ioch_gamma_kJ_per_K2), ("prox_kJ_per_kW2", prox_kJ_per_kW2),
+                            ("track_temp_per_K2", track_temp_per_K2), ("track_soc_per_pct2", track_soc_per_pct2)):
+            if not (is_finite_real(value) and value >= 0):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
+        check_solver(solver, solver_options)
         self.horizon_long_s = float(horizon_long_s)
         self.dt_long_s = float(dt_long_s)
         self.horizon_short_s = float(horizon_short_s)
