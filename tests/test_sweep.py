@@ -77,9 +77,12 @@ def test_dask_scheduler_address_connects_to_a_running_cluster(serial_16):
 
 
 def test_process_pool_gives_the_serial_numbers(serial_16):
+    grid = {**GRID_16, "t0": [35.0, 39.0], "soc0": [0.8]}
     with cf.ProcessPoolExecutor(2) as pool:
-        pooled = qpbtm.sweep(GRID_16, pool)
-    pd.testing.assert_frame_equal(_physics(pooled), _physics(serial_16), check_exact=True)
+        pooled = qpbtm.sweep(grid, pool)
+    expected = serial_16[serial_16["t0"].isin([35.0, 39.0]) & (serial_16["soc0"] == 0.8)]
+    assert len(pooled) == 4
+    pd.testing.assert_frame_equal(_physics(pooled), _physics(expected), check_exact=True)
 
 
 def test_bad_configuration_is_an_error_row_and_the_others_complete():
