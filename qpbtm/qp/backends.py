@@ -16,10 +16,19 @@ Names (see :func:`available_solvers`):
   handed over as a :class:`qpsolvers.Problem` every step.
 - ``cvxpy`` / ``cvxpy:<SOLVER>``: the QP written with ``cp.Parameter`` s
   for every changing number, compiled once, re-solved each step.
+
+Every backend checks its options when the layer is set up: an option the
+solver rejects is a :class:`~nonlinear_ref.errors.ConfigError` naming it
+(a few solvers - HiGHS and PIQP through qpsolvers, DAQP and ProxQP through
+cvxpy - ignore unknown options silently, so those cannot be caught). Times
+are wall-clock, measured the same way for every backend: ``setup_ms`` is
+handing the step's numbers to the solver (the first step: building it),
+``solve_ms`` the solve call itself (OSQP: including polishing).
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -73,9 +82,16 @@ class OsqpBackend:
     """OSQP with a persistent workspace (default settings tuned for the scaled MPC QPs)."""
 
     name = "osqp"
+    #: ``check_dualgap`` off: OSQP 1.x also waits for the duality gap to
+    #: close, which on these nearly linear QPs takes ~20x the iterations
+    #: (UDDS, N = 180: median 525 instead of 25) for no visible gain.
+    #: ``eps_rel`` 1e-5: the charge rows (S, ~1e3 kJ) make a relative 1e-4
+    #: loose enough to leave Q_dot tens of watts outside its bounds on a
+    #: few steps, which the layer then rejects.
     DEFAULTS: Mapping[str, Any] = {
         "eps_abs": 1e-4,
-        "eps_rel": 1e-4,
+        "eps_rel": 1e-5,
+        "check_dualgap": False,
         "max_iter": 4000,
         "polishing": True,
         "warm_starting": True,
@@ -99,8 +115,8 @@ class OsqpBackend:
         try:
             probe.setup(sp.csc_matrix((1, 1)), np.zeros(1), sp.csc_matrix(np.ones((1, 1))), -np.ones(1), np.ones(1),
                         **self.options)
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(f"invalid OSQP option in {sorted(self.options)}: {exc}") from exc
+        except Exception as exc:
+            raise ConfigError(f"invalid OSQP option in {_shown(self.options)}: {_first_line(exc)}") from exc
         self._solver = None
 
     def solve(self, qp: SparseQP, x0=None, y0=None) -> QPResult:
@@ -113,13 +129,12 @@ class OsqpBackend:
             self._solver.update(q=qp.q, l=qp.l, u=qp.u, Ax=qp.A.data)
         if x0 is not None:
             self._solver.warm_start(x=x0, y=y0)
-        update_ms = 1e3 * (time.perf_counter() - tic)
+        tac = time.perf_counter()
         res = self._solver.solve(raise_error=False)
+        toc = time.perf_counter()
         info = res.info
         solved = info.status == "solved"
-        return _finite_result(
-            res.x, res.y, info.status, solved, info.iter, update_ms + 1e3 * info.setup_time, 1e3 * info.solve_time
-        )
+        return _finite_result(res.x, res.y, info.status, solved, info.iter, 1e3 * (tac - tic), 1e3 * (toc - tac))
 
     def retry(self, qp: SparseQP) -> QPResult:
         """Fallback solve: a fresh workspace, ten times the iterations, tolerances ten times looser.
@@ -138,15 +153,16 @@ class OsqpBackend:
         }
         self._solver = self._osqp.OSQP()
         self._solver.setup(qp.P, qp.q, qp.A, qp.l, qp.u, **patient)
-        setup_ms = 1e3 * (time.perf_counter() - tic)
+        tac = time.perf_counter()
         res = self._solver.solve(raise_error=False)
+        toc = time.perf_counter()
         self._solver.update_settings(
             max_iter=int(self.options["max_iter"]), eps_abs=float(self.options["eps_abs"]),
             eps_rel=float(self.options["eps_rel"])
         )
         info = res.info
         solved = info.status in ("solved", "solved inaccurate")
-        return _finite_result(res.x, res.y, info.status, solved, info.iter, setup_ms, 1e3 * info.solve_time)
+        return _finite_result(res.x, res.y, info.status, solved, info.iter, 1e3 * (tac - tic), 1e3 * (toc - tac))
 
 
 class ClarabelBackend:
@@ -181,8 +197,12 @@ class ClarabelBackend:
         settings.input_sparse_dropzeros = False
         for key, value in self.options.items():
             if not hasattr(settings, key):
-                raise ConfigError(f"unknown Clarabel option {key!r}")
-            setattr(settings, key, value)
+                known = sorted(k for k in dir(settings) if not k.startswith("_"))
+                raise ConfigError(f"unknown Clarabel option {key!r}; known: {', '.join(known)}")
+            try:
+                setattr(settings, key, value)
+            except Exception as exc:
+                raise ConfigError(f"invalid value {value!r} for Clarabel option {key!r}: {_first_line(exc)}") from exc
         self._settings = settings
         self._cones = [c for c in (self._zero(eq.size), self._nonneg(up.size + lo.size)) if c is not None]
         self._solver = None
@@ -208,16 +228,21 @@ class ClarabelBackend:
             self._solver = self._clarabel.DefaultSolver(qp.P, qp.q, A, b, self._cones, self._settings)
         else:
             self._solver.update(q=qp.q, A=a_data, b=b)
-        setup_ms = 1e3 * (time.perf_counter() - tic)
+        tac = time.perf_counter()
         sol = self._solver.solve()
+        toc = time.perf_counter()
         status = str(sol.status)
         x = np.asarray(sol.x)
         solved = status in ("Solved", "SolverStatus.Solved")
-        return _finite_result(x, None, status, solved, sol.iterations, setup_ms, 1e3 * sol.solve_time)
+        return _finite_result(x, None, status, solved, sol.iterations, 1e3 * (tac - tic), 1e3 * (toc - tac))
 
 
 class QpsolversBackend:
-    """Any solver qpsolvers finds installed, through :class:`qpsolvers.Problem`."""
+    """Any solver qpsolvers finds installed, through :class:`qpsolvers.Problem`.
+
+    The inequality and equality matrices are stacked once at setup; each step
+    only permutes the new nonzeros of ``A`` into them.
+    """
 
     def __init__(self, solver: str, options: Mapping[str, Any] | None = None) -> None:
         import qpsolvers
@@ -228,33 +253,65 @@ class QpsolversBackend:
         self.options = dict(options or {})
 
     def setup(self, qp: SparseQP) -> None:
-        """Fix which rows are equalities and which bounds are finite."""
+        """Fix which rows are equalities and which bounds are finite; check the options."""
         l, u = qp.l, qp.u
         self._eq = np.flatnonzero(l == u)
         self._up = np.flatnonzero((l != u) & (u < INFINITY))
         self._lo = np.flatnonzero((l != u) & (l > -INFINITY))
+        self._G, self._G_source, self._G_sign = _stacked(qp.A, [(self._up, 1.0), (self._lo, -1.0)])
+        self._E, self._E_source, self._E_sign = _stacked(qp.A, [(self._eq, 1.0)])
+        self._P_data = None
+        if self.options:
+            self._probe()
+
+    def _probe(self) -> None:
+        """Solve a two-variable QP with the options, so a rejected option fails here and not mid-run."""
+        tiny = self._qpsolvers.Problem(sp.csc_matrix(np.eye(2)), np.ones(2), sp.csc_matrix(np.eye(2)), np.ones(2))
+        try:
+            self._qpsolvers.solve_problem(tiny, solver=self.solver, **self.options)
+        except Exception as exc:
+            raise ConfigError(f"invalid option for {self.name} in {_shown(self.options)}: {_first_line(exc)}") from exc
 
     def solve(self, qp: SparseQP, x0=None, y0=None) -> QPResult:
-        """Build the qpsolvers problem and solve it."""
+        """Fill the qpsolvers problem and solve it (qpsolvers' solvers keep no workspace)."""
         tic = time.perf_counter()
-        A = qp.A
-        G = sp.vstack([A[self._up], -A[self._lo]]).tocsc()
+        if self._P_data is None or not np.array_equal(qp.P.data, self._P_data):
+            self._P_full, self._P_data = qp.full_P(), qp.P.data.copy()
+        self._G.data = self._G_sign * qp.A.data[self._G_source]
         h = np.concatenate([qp.u[self._up], -qp.l[self._lo]])
-        problem = self._qpsolvers.Problem(
-            qp.full_P(), qp.q, G, h, A[self._eq].tocsc() if self._eq.size else None, qp.u[self._eq] if self._eq.size else None
-        )
-        build_ms = 1e3 * (time.perf_counter() - tic)
-        tic = time.perf_counter()
+        if self._eq.size:
+            self._E.data = self._E_sign * qp.A.data[self._E_source]
+            problem = self._qpsolvers.Problem(self._P_full, qp.q, self._G, h, self._E, qp.u[self._eq])
+        else:
+            problem = self._qpsolvers.Problem(self._P_full, qp.q, self._G, h)
+        tac = time.perf_counter()
         try:
             solution = self._qpsolvers.solve_problem(problem, solver=self.solver, initvals=x0, **self.options)
         except self._qpsolvers.ParamError as exc:
             raise ConfigError(f"invalid option for {self.name}: {exc}") from exc
         except (self._qpsolvers.SolverError, ValueError, ArithmeticError) as exc:
-            return QPResult(None, None, f"error: {exc}", False, 0, build_ms, 1e3 * (time.perf_counter() - tic))
-        solve_ms = 1e3 * (time.perf_counter() - tic)
+            return QPResult(None, None, f"error: {exc}", False, 0, 1e3 * (tac - tic), 1e3 * (time.perf_counter() - tac))
+        toc = time.perf_counter()
         iterations = _extra_iterations(solution.extras)
         found = bool(solution.found)
-        return _finite_result(solution.x, None, "solved" if found else "not found", found, iterations, build_ms, solve_ms)
+        status = "solved" if found else "not found"
+        return _finite_result(solution.x, None, status, found, iterations, 1e3 * (tac - tic), 1e3 * (toc - tac))
+
+
+def _stacked(A: sp.csc_matrix, blocks) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+    """Rows of ``A`` stacked as ``sign * A[rows]`` per block, with the map from ``A.data``.
+
+    Returns the stacked CSC matrix, and for each of its nonzeros the index
+    into ``A.data`` and the sign, so that ``sign * A.data[source]`` refills it.
+    """
+    marked = A.copy()
+    marked.data = np.arange(1, marked.nnz + 1, dtype=float)
+    parts = [sign * marked[rows] for rows, sign in blocks if rows.size]
+    if not parts:
+        return sp.csc_matrix((0, A.shape[1])), np.zeros(0, dtype=np.int64), np.zeros(0)
+    stacked = sp.vstack(parts).tocsc()
+    stacked.sort_indices()
+    return stacked, np.abs(stacked.data).astype(np.int64) - 1, np.sign(stacked.data)
 
 
 def _extra_iterations(extras: Mapping[str, Any]) -> int:
@@ -277,6 +334,11 @@ class CvxpyBackend:
     ``multiply(a, x[cols])`` with the parameter ``a`` holding the nonzeros,
     so every changing number is a ``cp.Parameter`` and the problem stays DPP.
     """
+
+    #: Solvers whose cvxpy interface breaks on a warm start: cvxpy 1.9's ProxQP
+    #: re-solve passes the inequality bound as ``ub=`` to ``proxqp.dense.QP.update``,
+    #: which takes ``u=`` (a TypeError on every second solve).
+    COLD_ONLY = frozenset({"PROXQP"})
 
     def __init__(self, solver: str | None = None, options: Mapping[str, Any] | None = None) -> None:
         import cvxpy as cp
@@ -316,6 +378,18 @@ class CvxpyBackend:
         self._problem = cp.Problem(cp.Minimize(objective), constraints)
         self._x = x
         self._compiled = False
+        if self.options:
+            self._probe()
+
+    def _probe(self) -> None:
+        """Solve a two-variable QP with the options, so a rejected option fails here and not mid-run."""
+        cp = self._cp
+        x = cp.Variable(2)
+        tiny = cp.Problem(cp.Minimize(cp.sum_squares(x) + cp.sum(x)), [x <= 1])
+        try:
+            tiny.solve(solver=self.solver, **self.options)
+        except Exception as exc:
+            raise ConfigError(f"invalid option for {self.name} in {_shown(self.options)}: {_first_line(exc)}") from exc
 
     def solve(self, qp: SparseQP, x0=None, y0=None) -> QPResult:
         """Set the parameters and re-solve."""
@@ -332,15 +406,21 @@ class CvxpyBackend:
         self._b_lo.value = qp.l[lo]
         set_ms = 1e3 * (time.perf_counter() - tic)
         tic = time.perf_counter()
+        warm = self.solver not in self.COLD_ONLY
         try:
-            self._problem.solve(solver=self.solver, warm_start=True, **self.options)
-        except cp.error.SolverError as exc:
-            return QPResult(None, None, f"error: {exc}", False, 0, set_ms, 1e3 * (time.perf_counter() - tic))
-        except TypeError as exc:
-            raise ConfigError(f"invalid option for {self.name}: {exc}") from exc
+            self._problem.solve(solver=self.solver, warm_start=warm, **self.options)
+        except (cp.error.SolverError, TypeError, ValueError, ArithmeticError) as exc:
+            # options were checked at setup, so this is the solver failing on this QP
+            return QPResult(None, None, f"error: {_first_line(exc)}", False, 0, set_ms, 1e3 * (time.perf_counter() - tic))
         wall_ms = 1e3 * (time.perf_counter() - tic)
         stats = self._problem.solver_stats
-        compile_ms = 0.0 if self._compiled else wall_ms - 1e3 * (stats.solve_time or 0.0)
+        # the first solve also compiles the problem: what the solver does not
+        # report as its own time counts as setup (all of it is the solve if the
+        # solver reports no time)
+        compile_ms = 0.0
+        if not self._compiled:
+            reported_ms = 1e3 * (stats.solve_time or 0.0)
+            compile_ms = wall_ms - reported_ms if 0.0 < reported_ms <= wall_ms else 0.0
         self._compiled = True
         status = str(self._problem.status)
         x = None if self._x.value is None else np.asarray(self._x.value)
@@ -348,21 +428,32 @@ class CvxpyBackend:
         return _finite_result(x, None, status, status == cp.OPTIMAL, stats.num_iters or 0, set_ms + compile_ms, solve_ms)
 
 
-def _cvxpy_solvers() -> list[str]:
+def _shown(options: Mapping[str, Any]) -> str:
+    return "{" + ", ".join(f"{k!r}: {v!r}" for k, v in options.items()) + "}"
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0] if text else ''}"
+
+
+@functools.cache
+def _cvxpy_solvers() -> tuple[str, ...]:
     try:
         import cvxpy as cp
     except ImportError:
-        return []
+        return ()
     qp_capable = {"OSQP", "CLARABEL", "SCS", "ECOS", "PIQP", "PROXQP", "DAQP", "HIGHS", "GUROBI", "MOSEK", "CPLEX", "XPRESS"}
-    return sorted(set(cp.installed_solvers()) & qp_capable)
+    return tuple(sorted(set(cp.installed_solvers()) & qp_capable))
 
 
-def _qpsolvers_solvers() -> list[str]:
+@functools.cache
+def _qpsolvers_solvers() -> tuple[str, ...]:
     try:
         import qpsolvers
     except ImportError:
-        return []
-    return sorted(qpsolvers.available_solvers)
+        return ()
+    return tuple(sorted(qpsolvers.available_solvers))
 
 
 def available_solvers() -> list[str]:
@@ -375,6 +466,18 @@ def available_solvers() -> list[str]:
     return names
 
 
+def _installed(name: str) -> bool:
+    """Whether backend ``name`` is usable, importing only its own family (cvxpy takes seconds)."""
+    family, _, solver = name.partition(":")
+    if name in ("osqp", "clarabel"):
+        return True
+    if family == "qpsolvers":
+        return solver in _qpsolvers_solvers()
+    if family == "cvxpy":
+        return bool(_cvxpy_solvers()) and (not solver or solver in _cvxpy_solvers())
+    return False
+
+
 def make_backend(name: str, options: Mapping[str, Any] | None = None) -> QPBackend:
     """Create the backend called ``name`` with solver ``options``.
 
@@ -385,7 +488,7 @@ def make_backend(name: str, options: Mapping[str, Any] | None = None) -> QPBacke
     """
     if options is not None and not isinstance(options, Mapping):
         raise ConfigError(f"solver options must be a mapping of option name to value, got {type(options).__name__}")
-    if not isinstance(name, str) or name not in available_solvers():
+    if not isinstance(name, str) or not _installed(name):
         raise SolverNotFound(f"unknown or uninstalled QP solver {name!r}; installed: {', '.join(available_solvers())}")
     if name == "osqp":
         return OsqpBackend(options)
