@@ -57,7 +57,7 @@ class RunOptions:
     soc0: float | None = None
     preset: str = "amini2018"
     horizon: float | None = None
-    solver: str = "osqp"
+    solver: str = "clarabel"
     preview: str = "exact"
     ioch: bool = False
     horizon_long: float = 180.0
