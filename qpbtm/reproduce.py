@@ -780,8 +780,9 @@ def _ioch_section(r: _View) -> list[str]:
         ["time above 40 °C without IOCH", "—", r.cell(off, lambda s: f"{s['violation_s']:.0f} s"), "—"],
         ["time above 40 °C with IOCH", "—", r.cell(on, lambda s: f"{s['violation_s']:.0f} s"), "—"],
         ["violation reduction by IOCH (time)", _opt_pct(paper_red, digits=0), reduction("violation_s"),
-         _diff_pp(None if not both or s_off["violation_s"] <= 0 else
-                  (s_off["violation_s"] - s_on["violation_s"]) / s_off["violation_s"], paper_red, marker)],
+         marker if not both else _diff_pp(None if s_off["violation_s"] <= 0 else
+                                          (s_off["violation_s"] - s_on["violation_s"]) / s_off["violation_s"],
+                                          paper_red, "—")],
         ["violation integral without / with IOCH", "—",
          marker if not both else f"{s_off['violation_Ks']:.2f} / {s_on['violation_Ks']:.2f} K·s", "—"],
         ["violation reduction by IOCH (K·s)", "—", reduction("violation_Ks"), "—"],
