@@ -317,7 +317,7 @@ class Reproduction:
         One sentence per claim.
     meta : dict
         Wall time, machine load, versions.
-    files : list of Path
+    files : tuple of Path
         What was written.
     """
 
@@ -329,7 +329,7 @@ class Reproduction:
     claims: dict[str, bool | None]
     evidence: dict[str, str]
     meta: dict[str, Any] = field(default_factory=dict)
-    files: list[Path] = field(default_factory=list)
+    files: tuple[Path, ...] = ()
 
 
 def run_experiments(
@@ -608,8 +608,7 @@ def reproduce(
     files = write_figures(reproduction, out)
     (out / "results.json").write_text(json.dumps(results_document(reproduction, experiments), indent=2) + "\n")
     (out / "report.md").write_text(render_report(reproduction, [f.name for f in files]))
-    reproduction.files.extend([out / "report.md", out / "results.json", *files])
-    return reproduction
+    return dataclasses.replace(reproduction, files=(out / "report.md", out / "results.json", *files))
 
 
 def results_document(reproduction: Reproduction, experiments: Sequence[Experiment]) -> dict[str, Any]:
@@ -642,8 +641,8 @@ def render_report(reproduction: Reproduction, figures: Sequence[str] = ()) -> st
         f"# Reproduction of Amini, Sun & Kolmanovsky (CDC 2018): {setup.label} run",
         "",
         f"{meta.get('finished_utc', '')}; {meta.get('runs', 0)} closed loops in {meta.get('runs_wall_s', 0.0):.0f} s "
-        f"of wall time, {meta.get('jobs', 1)} at a time on {meta.get('cpu_count')} cores (load average {_load_text(load[0])} before, "
-        f"{_load_text(load[1])} after); solver `{setup.solver}`, preset `{setup.preset}`, qpbtm "
+        f"of wall time, {meta.get('jobs', 1)} at a time on {meta.get('cpu_count')} cores (load average "
+        f"{_load_text(load[0])} before, {_load_text(load[1])} after); solver `{setup.solver}`, preset `{setup.preset}`, qpbtm "
         f"{meta.get('qpbtm')}, Python {meta.get('python')}.",
         "",
         "*Saving* is the paper's measure: the reduction of the SOC drop over the cycle relative to the rule-based "
@@ -885,8 +884,8 @@ def _why_section(r: _View) -> list[str]:
             if rule is None:
                 continue
             share = rule["cooling_energy_Wh"] / rule["battery_energy_Wh"]
-            text = (f"On {cycle.name} from {t0:g} °C the rule-based controller spends {rule['cooling_energy_Wh']:.1f} Wh "
-                    f"of its {rule['battery_energy_Wh']:.0f} Wh of battery energy on cooling ({_pct(share)}): no "
+            text = (f"On {cycle.name} from {t0:g} °C the rule-based controller spends "
+                    f"{rule['cooling_energy_Wh']:.1f} Wh of its {rule['battery_energy_Wh']:.0f} Wh of battery energy on cooling ({_pct(share)}): no "
                     "controller can save more battery energy than this, but for the slightly lower I²R loss of a "
                     "warmer pack")
             limit = setup.offline(cycle, t0).name
@@ -926,8 +925,8 @@ def _why_section(r: _View) -> list[str]:
     single = r.summary(setup.single(setup.n_max_s).name)
     if two is not None and single is not None:
         facts.append(
-            f"On {setup.cycle.name} from {setup.t0_C:g} °C the two-layer MPC with IOCH spends {two['violation_s']:.0f} s "
-            f"above 40 °C (peak {two['T_max_C']:.2f} °C) where the single layer with N = {setup.n_max_s:g} spends "
+            f"On {setup.cycle.name} from {setup.t0_C:g} °C the two-layer MPC with IOCH spends "
+            f"{two['violation_s']:.0f} s above 40 °C (peak {two['T_max_C']:.2f} °C) where the single layer with N = {setup.n_max_s:g} spends "
             f"{single['violation_s']:.0f} s: as in the paper, its piloting layer has no temperature limit, and the "
             "scheduling layer plans with the traffic-flow preview.")
     rule = r.summary(setup.rule(setup.cycle, setup.t0_C).name)
