@@ -244,6 +244,9 @@ class QpsolversBackend:
     only permutes the new nonzeros of ``A`` into them.
     """
 
+    #: Solvers that cannot use a starting point (qpsolvers warns on every call if given one).
+    NO_INITVALS = frozenset({"highs"})
+
     def __init__(self, solver: str, options: Mapping[str, Any] | None = None) -> None:
         import qpsolvers
 
@@ -286,7 +289,8 @@ class QpsolversBackend:
             problem = self._qpsolvers.Problem(self._P_full, qp.q, self._G, h)
         tac = time.perf_counter()
         try:
-            solution = self._qpsolvers.solve_problem(problem, solver=self.solver, initvals=x0, **self.options)
+            initvals = None if self.solver in self.NO_INITVALS else x0
+            solution = self._qpsolvers.solve_problem(problem, solver=self.solver, initvals=initvals, **self.options)
         except self._qpsolvers.ParamError as exc:
             raise ConfigError(f"invalid option for {self.name}: {exc}") from exc
         except (self._qpsolvers.SolverError, ValueError, ArithmeticError) as exc:
