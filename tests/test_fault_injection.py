@@ -340,11 +340,6 @@ def test_two_layer_from_45_C_cools_every_step_until_back_in_range():
     assert not any(r.failed for r in _records(result))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="two-layer piloting ramps Q_dot up from 0 (rate penalty, tracking of the piecewise-constant T*): "
-    "-455 W at the first step from 45 degC, about -2900 W later",
-)
 def test_two_layer_from_45_C_cools_at_full_power_until_back_in_range():
     result = simulate(UDDS_120, TwoLayerMPC(), t0_C=45.0)
     hot = result.temp_C[:-1] > 40.5

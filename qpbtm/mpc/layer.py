@@ -40,6 +40,22 @@ from ..qp.problem import SparsePattern, SparseQP
 
 KW = 1e3
 PCT = 100.0
+
+#: Backends that run ADMM (first-order) on the layer QPs.
+FIRST_ORDER_BACKENDS = ("osqp", "qpsolvers:osqp", "qpsolvers:scs", "cvxpy", "cvxpy:OSQP", "cvxpy:SCS")
+
+
+def default_prox_kJ_per_kW2(solver: str) -> float:
+    """Proximal weight a backend needs: 1 kJ/kW^2 for ADMM, 0.01 for the others.
+
+    On this nearly linear cost OSQP reaches its iteration limit on most UDDS
+    steps with 0.01 and converges with 1. The term vanishes at a converged SQP
+    iterate, but it slows the SQP (30 QPs stay up to 1.8 % above the exact
+    NMPC optimum with 1, reach it with 0.01) and makes the real-time iteration
+    ramp its input over a few steps, so interior-point and active-set backends
+    get the small weight.
+    """
+    return 1.0 if solver in FIRST_ORDER_BACKENDS else 0.01
 #: A solution whose inputs lie outside the actuator range by more than this
 #: fraction of the range (30 W for the 3 kW cooler) is a failed solve; the
 #: inputs of an accepted one are clipped to the range.

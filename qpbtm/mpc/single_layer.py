@@ -21,7 +21,7 @@ from nonlinear_ref.problem import CostWeights
 from ..controllers import Decision, SolveRecord, checked_keywords
 from ..forecast import Forecast
 from .fallback import FallbackChain
-from .layer import LayerSpec, Plan, QPLayer
+from .layer import LayerSpec, Plan, QPLayer, default_prox_kJ_per_kW2
 
 
 def horizon_steps(horizon_s: float, dt_s: float, what: str = "horizon_s") -> int:
@@ -61,11 +61,10 @@ class SingleLayerMPC:
         SQP stops when no input moves by more than this between iterations.
     weights : CostWeights
         Soft-limit and input-rate weights.
-    prox_kJ_per_kW2 : float
-        Proximal weight about the linearization point. It vanishes at a
-        converged SQP iterate; in a real-time iteration it acts as a trust
-        region that makes OSQP converge on this nearly linear cost (with
-        0.01 OSQP reaches its iteration limit on most UDDS steps).
+    prox_kJ_per_kW2 : float, optional
+        Proximal weight about the linearization point; it vanishes at a
+        converged SQP iterate. By default what the backend needs (see
+        :func:`qpbtm.mpc.layer.default_prox_kJ_per_kW2`).
     """
 
     name = "single-layer"
@@ -80,7 +79,7 @@ class SingleLayerMPC:
         sqp_iters: int = 1,
         sqp_tol_W: float = 1.0,
         weights: CostWeights = CostWeights(),
-        prox_kJ_per_kW2: float = 1.0,
+        prox_kJ_per_kW2: float | None = None,
     ) -> None:
         if not isinstance(sqp_iters, int) or isinstance(sqp_iters, bool) or sqp_iters < 1:
             raise ConfigError(f"sqp_iters must be a positive integer, got {sqp_iters!r}")
@@ -88,9 +87,11 @@ class SingleLayerMPC:
             raise ConfigError(f"sqp_tol_W must be positive, got {sqp_tol_W!r}")
         if not isinstance(weights, CostWeights):
             raise ConfigError(f"weights must be a CostWeights, got {type(weights).__name__}")
+        check_solver(solver, solver_options)
+        if prox_kJ_per_kW2 is None:
+            prox_kJ_per_kW2 = default_prox_kJ_per_kW2(solver)
         if not (is_finite_real(prox_kJ_per_kW2) and prox_kJ_per_kW2 >= 0):
             raise ConfigError(f"prox_kJ_per_kW2 must be a finite number >= 0, got {prox_kJ_per_kW2!r}")
-        check_solver(solver, solver_options)
         horizon_steps(horizon_s, 1.0)
         self.horizon_s = float(horizon_s)
         self.solver = solver

@@ -28,7 +28,7 @@ from nonlinear_ref.problem import CostWeights
 from ..controllers import Decision, SolveRecord, checked_keywords
 from ..forecast import Forecast
 from .fallback import FallbackChain
-from .layer import LayerSpec, Plan, QPLayer
+from .layer import LayerSpec, Plan, QPLayer, default_prox_kJ_per_kW2
 from .single_layer import check_solver, horizon_steps
 
 
@@ -51,8 +51,9 @@ class TwoLayerMPC:
         Backend options.
     weights : CostWeights
         Soft-limit and input-rate weights of the scheduling layer.
-    prox_kJ_per_kW2 : float
-        Proximal weight of both layers (see :class:`SingleLayerMPC`).
+    prox_kJ_per_kW2 : float, optional
+        Proximal weight of both layers; by default what the backend needs
+        (see :func:`qpbtm.mpc.layer.default_prox_kJ_per_kW2`).
     track_temp_per_K2, track_soc_per_pct2 : float
         Piloting weights on (T - T*)^2 and (100 SOC - 100 SOC*)^2; the paper's
         w1 is their ratio.
@@ -72,7 +73,7 @@ class TwoLayerMPC:
         solver: str = "clarabel",
         solver_options: Mapping[str, Any] | None = None,
         weights: CostWeights = CostWeights(),
-        prox_kJ_per_kW2: float = 1.0,
+        prox_kJ_per_kW2: float | None = None,
         track_temp_per_K2: float = 1.0,
         track_soc_per_pct2: float = 1.0,
     ) -> None:
@@ -88,6 +89,8 @@ class TwoLayerMPC:
             )
         if not isinstance(weights, CostWeights):
             raise ConfigError(f"weights must be a CostWeights, got {type(weights).__name__}")
+        if prox_kJ_per_kW2 is None and isinstance(solver, str):
+            prox_kJ_per_kW2 = default_prox_kJ_per_kW2(solver)
         for name, value in (("ioch_gamma_kJ_per_K2", ioch_gamma_kJ_per_K2), ("prox_kJ_per_kW2", prox_kJ_per_kW2),
                             ("track_temp_per_K2", track_temp_per_K2), ("track_soc_per_pct2", track_soc_per_pct2)):
             if not (is_finite_real(value) and value >= 0):
