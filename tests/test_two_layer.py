@@ -82,7 +82,9 @@ def test_piloting_layer_tracks_the_references_it_is_given(preset, udds_forecasts
 # -- timing of the layers -----------------------------------------------------------
 
 
-@pytest.mark.parametrize(("dt_s", "dt_long_s", "horizon_short_s"), [(1.0, 5.0, 15.0), (1.0, 10.0, 15.0), (2.0, 6.0, 16.0)])
+@pytest.mark.parametrize(
+    ("dt_s", "dt_long_s", "horizon_short_s"), [(1.0, 5.0, 15.0), (1.0, 10.0, 15.0), (2.0, 6.0, 16.0)]
+)
 def test_scheduling_runs_exactly_every_tau_steps(udds, dt_s, dt_long_s, horizon_short_s):
     cycle = DriveCycle("udds-first-minute", udds.speed_mps[:61])
     controller = TwoLayerMPC(180.0, dt_long_s, horizon_short_s)
@@ -115,8 +117,10 @@ def test_each_layer_plans_with_the_preview_of_its_whole_horizon(preset, udds, dt
 # -- the scheduling layer's model -------------------------------------------------------
 
 
-@pytest.mark.parametrize(("preview", "k", "t0_C"), [("exact", 180, 35.0), ("exact", 180, 39.0), ("traffic-flow", 120, 39.0),
-                                                    ("exact", 600, 39.0)])
+@pytest.mark.parametrize(
+    ("preview", "k", "t0_C"),
+    [("exact", 180, 35.0), ("exact", 180, 39.0), ("traffic-flow", 120, 39.0), ("exact", 600, 39.0)],
+)
 def test_schedule_predicts_the_full_model_rollout_of_its_own_inputs(preset, udds_forecasts, preview, k, t0_C):
     """Taylor model (Eqs. 12-13) at T_l = 5 s against the full model at 1 s, same inputs and preview.
 

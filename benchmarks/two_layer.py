@@ -1,0 +1,234 @@
+"""The two-layer MPC with IOCH (paper Sec. IV) against the issue's must-shows and the paper's figures.
+
+Prints five tables, all closed loops on the ``amini2018`` preset from SOC 0.8:
+
+(a) UDDS and NYCC from 35 and 39 degC: two-layer + IOCH + traffic-flow
+    preview against the rule-based thermostat (battery energy, the paper's
+    SOC-drop saving, solver failures), with the saving that the physics
+    allows at most (see below);
+(b) IOCH on UDDS from 39 degC: ``violation_Ks`` with and without, and the
+    energy cost in percentage points of saving;
+(c) two-layer against single-layer N = 180 on UDDS, both with the
+    traffic-flow preview: savings and total solver time per simulated second;
+(d) single layer N = 180 on UDDS, traffic-flow against exact preview;
+(e) speed with OSQP and Clarabel: median per-step time of each layer and the
+    wall time of the whole UDDS two-layer closed loop (median of
+    ``--repeat`` runs), next to the wall time of the same loop with the
+    thermostat (plant, forecast and bookkeeping only).
+
+The bound on the saving: without cooling the pack rises by dT_0 over the
+cycle, so at least ``|a_c| m C max(0, T0 + dT_0 - T_UL)`` of electricity must
+go to cooling; the thermostat spends E_rule. No controller can save more
+than ``(E_rule - E_min) / E_battery,rule`` of the battery energy, whatever
+its horizon.
+
+    python benchmarks/two_layer.py [--solver clarabel|osqp] [--repeat 3] [--tables abcde]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+
+import numpy as np
+
+from qpbtm import NoCooling, RuleBased, get_preset, saving, simulate
+from qpbtm.mpc.single_layer import SingleLayerMPC
+from qpbtm.mpc.two_layer import TwoLayerMPC
+
+PAPER = {  # PAPER_RESULTS.md: two-layer + IOCH vs rule-based, SOC-drop saving
+    ("udds", 35.0): 0.029,
+    ("udds", 39.0): 0.028,
+    ("nycc", 35.0): 0.077,
+    ("nycc", 39.0): 0.079,
+}
+
+
+def _load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {os.cpu_count()} CPUs"
+
+
+class Runs:
+    """Closed loops computed once and reused across the tables."""
+
+    def __init__(self, solver: str) -> None:
+        self.solver = solver
+        self._cache: dict[tuple, object] = {}
+
+    def get(self, kind: str, cycle: str, t0_C: float, preview: str = "traffic-flow", solver: str | None = None):
+        solver = solver or self.solver
+        key = (kind, cycle, t0_C, preview, solver)
+        if key not in self._cache:
+            self._cache[key] = simulate(cycle, _controller(kind, solver), t0_C=t0_C, forecast=preview)
+        return self._cache[key]
+
+    def summary(self, *args, **kwargs) -> dict:
+        return self.get(*args, **kwargs).summary()
+
+
+def _controller(kind: str, solver: str):
+    if kind == "none":
+        return NoCooling()
+    if kind == "rule-based":
+        return RuleBased()
+    if kind == "two-layer+ioch":
+        return TwoLayerMPC(ioch=True, solver=solver)
+    if kind == "two-layer":
+        return TwoLayerMPC(ioch=False, solver=solver)
+    if kind == "single-layer-180":
+        return SingleLayerMPC(180.0, solver=solver)
+    raise ValueError(f"unknown controller kind {kind!r}")
+
+
+def _failures(summary: dict) -> str:
+    return ", ".join(f"{layer} {s['failures']}/{s['solves']}" for layer, s in summary["solver"].items())
+
+
+def _solver_ms_per_s(result) -> float:
+    """Sum of every layer's SolveRecord.total_ms over the run, per simulated second."""
+    total = sum(record.total_ms for step in result.solves for record in step)
+    return total / float(result.time_s[-1])
+
+
+def _layer_median_ms(result, layer: str) -> float:
+    return float(np.median([r.total_ms for step in result.solves for r in step if r.layer == layer]))
+
+
+def _bound(runs: Runs, cycle: str, t0_C: float) -> tuple[float, float, float]:
+    """(uncooled rise K, minimum cooling Wh, largest possible battery-energy saving)."""
+    preset = get_preset("amini2018")
+    uncooled = runs.get("none", cycle, t0_C)
+    rise_K = float(uncooled.temp_C.max() - t0_C)
+    excess_K = max(0.0, t0_C + rise_K - preset.limits.T_max_C)
+    e_min_Wh = abs(preset.cooling.a_c) * preset.battery.thermal_capacity_J_per_K * excess_K / 3600.0
+    rule = runs.summary("rule-based", cycle, t0_C)
+    return rise_K, e_min_Wh, (rule["cooling_energy_Wh"] - e_min_Wh) / rule["battery_energy_Wh"]
+
+
+def table_a(runs: Runs) -> None:
+    print("\n(a) two-layer + IOCH + traffic-flow preview vs rule-based")
+    print(f"{'cycle':5} {'T0':>4} | {'E_rule Wh':>9} {'E_2L Wh':>8} {'cool rule':>9} {'cool 2L':>8} | "
+          f"{'save SOC':>8} {'save E':>7} {'bound E':>7} {'paper':>6} | {'T_max':>6} {'viol K s':>8} | failures")
+    savings = {}
+    for cycle in ("udds", "nycc"):
+        for t0 in (35.0, 39.0):
+            rule = runs.summary("rule-based", cycle, t0)
+            two = runs.summary("two-layer+ioch", cycle, t0)
+            s = saving(two, rule)
+            rise_K, e_min_Wh, bound = _bound(runs, cycle, t0)
+            savings[(cycle, t0)] = s["soc_drop"]
+            print(f"{cycle:5} {t0:4.0f} | {rule['battery_energy_Wh']:9.2f} {two['battery_energy_Wh']:8.2f} "
+                  f"{rule['cooling_energy_Wh']:9.2f} {two['cooling_energy_Wh']:8.2f} | "
+                  f"{100 * s['soc_drop']:7.2f}% {100 * s['battery_energy']:6.2f}% {100 * bound:6.2f}% "
+                  f"{100 * PAPER[(cycle, t0)]:5.1f}% | {two['T_max_C']:6.2f} {two['violation_Ks']:8.2f} | "
+                  f"{_failures(two)}")
+            print(f"{'':10} uncooled rise {rise_K:5.2f} K, cooling needed at least {e_min_Wh:5.2f} Wh; "
+                  f"cooling is {100 * rule['cooling_energy_Wh'] / rule['battery_energy_Wh']:.2f} % of the "
+                  f"thermostat's battery energy")
+    for t0 in (35.0, 39.0):
+        larger = savings[("nycc", t0)] > savings[("udds", t0)]
+        print(f"  T0 = {t0:.0f} degC: NYCC saving {100 * savings[('nycc', t0)]:.2f} % "
+              f"{'>' if larger else '<='} UDDS {100 * savings[('udds', t0)]:.2f} %")
+
+
+def table_b(runs: Runs) -> None:
+    print("\n(b) IOCH on UDDS from 39 degC, traffic-flow preview")
+    rule = runs.summary("rule-based", "udds", 39.0)
+    rows = {kind: runs.summary(kind, "udds", 39.0) for kind in ("two-layer", "two-layer+ioch")}
+    print(f"{'controller':15} {'viol K s':>8} {'viol s':>7} {'T_max':>6} {'E Wh':>8} {'save SOC':>8}")
+    for kind, s in rows.items():
+        print(f"{kind:15} {s['violation_Ks']:8.2f} {s['violation_s']:7.0f} {s['T_max_C']:6.3f} "
+              f"{s['battery_energy_Wh']:8.2f} {100 * saving(s, rule)['soc_drop']:7.3f}%")
+    off, on = rows["two-layer"], rows["two-layer+ioch"]
+    change = (on["violation_Ks"] - off["violation_Ks"]) / off["violation_Ks"]
+    cost_pp = 100 * (saving(off, rule)["soc_drop"] - saving(on, rule)["soc_drop"])
+    print(f"  IOCH changes violation_Ks by {100 * change:+.1f} % (paper: -13 %) "
+          f"at {cost_pp:.3f} percentage points of saving (must be <= 2; paper: 1)")
+
+
+def table_c(runs: Runs) -> None:
+    print("\n(c) two-layer vs single-layer N = 180, UDDS, traffic-flow preview")
+    print(f"{'T0':>4} {'controller':16} {'save SOC':>8} {'viol K s':>8} {'solver ms/s':>11} | failures")
+    for t0 in (35.0, 39.0):
+        rule = runs.summary("rule-based", "udds", t0)
+        cost = {}
+        save = {}
+        for kind in ("single-layer-180", "two-layer", "two-layer+ioch"):
+            result = runs.get(kind, "udds", t0)
+            s = result.summary()
+            cost[kind] = _solver_ms_per_s(result)
+            save[kind] = saving(s, rule)["soc_drop"]
+            print(f"{t0:4.0f} {kind:16} {100 * save[kind]:7.2f}% {s['violation_Ks']:8.2f} {cost[kind]:11.2f} | "
+                  f"{_failures(s)}")
+        for kind in ("two-layer", "two-layer+ioch"):
+            gap_pp = 100 * abs(save["single-layer-180"] - save[kind])
+            ratio = cost["single-layer-180"] / cost[kind]
+            print(f"     {kind}: saving within {gap_pp:.2f} pp of the single layer (must be <= 1); "
+                  f"solver time {ratio:.1f}x lower (must be >= 5)")
+
+
+def table_d(runs: Runs) -> None:
+    print("\n(d) single layer N = 180 on UDDS: traffic-flow vs exact preview")
+    print(f"{'T0':>4} {'preview':13} {'save SOC':>8} {'save E':>7} {'viol K s':>8} | failures")
+    for t0 in (35.0, 39.0):
+        rule = runs.summary("rule-based", "udds", t0)
+        for preview in ("exact", "traffic-flow"):
+            s = runs.summary("single-layer-180", "udds", t0, preview)
+            sv = saving(s, rule)
+            print(f"{t0:4.0f} {preview:13} {100 * sv['soc_drop']:7.2f}% {100 * sv['battery_energy']:6.2f}% "
+                  f"{s['violation_Ks']:8.2f} | {_failures(s)}")
+    print("  paper (UDDS, 35 degC): exact 5.0 %, traffic-flow 3.9 %")
+
+
+def table_e(repeat: int) -> None:
+    print(f"\n(e) speed, UDDS from 39 degC, two-layer + IOCH + traffic-flow, median of {repeat} closed loops")
+    print(f"{'solver':9} {'sched p50 ms':>12} {'pilot p50 ms':>12} {'sched solve':>11} {'pilot solve':>11} "
+          f"{'sched iters':>11} {'wall s':>7} {'ctrl s':>7} | failures")
+    for solver in ("osqp", "clarabel"):
+        sched, pilot, sched_solve, pilot_solve, iters, wall, ctrl, fails = [], [], [], [], [], [], [], []
+        for _ in range(repeat):
+            result = simulate("udds", TwoLayerMPC(ioch=True, solver=solver), t0_C=39.0, forecast="traffic-flow")
+            records = [r for step in result.solves for r in step]
+            sched.append(_layer_median_ms(result, "scheduling"))
+            pilot.append(_layer_median_ms(result, "piloting"))
+            sched_solve.append(float(np.median([r.solve_ms for r in records if r.layer == "scheduling"])))
+            pilot_solve.append(float(np.median([r.solve_ms for r in records if r.layer == "piloting"])))
+            iters.append(float(np.median([r.iterations for r in records if r.layer == "scheduling"])))
+            wall.append(result.wall_s)
+            ctrl.append(float(np.sum(result.controller_ms)) / 1e3)
+            fails.append(_failures(result.summary()))
+        med = statistics.median
+        print(f"{solver:9} {med(sched):12.3f} {med(pilot):12.3f} {med(sched_solve):11.3f} {med(pilot_solve):11.3f} "
+              f"{med(iters):11.0f} {med(wall):7.2f} {med(ctrl):7.2f} | {fails[0]}")
+    thermostat = [simulate("udds", RuleBased(), t0_C=39.0, forecast="traffic-flow").wall_s for _ in range(repeat)]
+    print(f"  the same loop with the thermostat (plant + forecast only): {statistics.median(thermostat):.2f} s wall")
+    print("  targets (osqp): scheduling <= 1 ms, piloting <= 0.5 ms, whole loop <= 2 s wall")
+    print("  'p50 ms' is SolveRecord.total_ms (linearize + fill + solve); 'solve' the solver's own time")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--solver", default="clarabel", help="QP backend of tables (a)-(d)")
+    parser.add_argument("--repeat", type=int, default=3, help="closed loops per solver in table (e)")
+    parser.add_argument("--tables", default="abcde", help="which tables to print, e.g. 'e' for the speed alone")
+    args = parser.parse_args()
+    unknown = sorted(set(args.tables) - set("abcde"))
+    if unknown:
+        parser.error(f"unknown table(s) {', '.join(unknown)}; available: a, b, c, d, e")
+    print(f"solver {args.solver}; {_load()}")
+    started = time.perf_counter()
+    runs = Runs(args.solver)
+    tables = {"a": table_a, "b": table_b, "c": table_c, "d": table_d}
+    for name in args.tables:
+        if name == "e":
+            table_e(args.repeat)
+        else:
+            tables[name](runs)
+    print(f"\ntotal {time.perf_counter() - started:.0f} s; {_load()}")
+
+
+if __name__ == "__main__":
+    main()
