@@ -272,8 +272,9 @@ def test_failed_piloting_applies_the_rest_of_its_last_plan(preset, udds_forecast
 def test_closed_loop_holds_the_limit_and_saves_against_rule_based(udds, cycle_name):
     """From 39 degC with IOCH and the traffic-flow preview (the paper's set-up), on short cycles
     where 3 kW of cooling is ample: the pack stays within 40 degC + 0.25 K (the preview misses
-    accelerations for up to a few seconds), both layers always solve, and the battery spends
-    less energy than with the thermostat."""
+    accelerations for up to a few seconds; 40.03 degC with Clarabel, 40.14-40.18 with OSQP's
+    larger proximal weight), both layers always solve, and the battery spends less energy than
+    with the thermostat."""
     cycle = load_cycle("nycc") if cycle_name == "nycc" else DriveCycle("udds-300", udds.speed_mps[:301])
     run = simulate(cycle, TwoLayerMPC(ioch=True), t0_C=39.0, forecast="traffic-flow").summary()
     baseline = simulate(cycle, RuleBased(), t0_C=39.0).summary()
@@ -289,7 +290,8 @@ def test_closed_loop_from_35_C_on_nycc_never_needs_the_limit():
 
     What cooling there is comes from the piloting layer tracking T*: the traffic-flow preview
     misses part of the heat, the plant runs a little warmer than the schedule, and the symmetric
-    tracking cost cools it back (0.6 Wh against the thermostat's 6.1 Wh).
+    tracking cost cools it back (0.13 Wh with Clarabel, 0.63 Wh with OSQP's larger proximal
+    weight, against the thermostat's 6.1 Wh).
     """
     run = simulate("nycc", TwoLayerMPC(), t0_C=35.0, forecast="traffic-flow").summary()
     baseline = simulate("nycc", RuleBased(), t0_C=35.0).summary()
