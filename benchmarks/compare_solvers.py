@@ -31,6 +31,7 @@ import argparse
 import ast
 import math
 import os
+import sys
 import time
 import warnings
 
@@ -224,6 +225,7 @@ def _load() -> str:
 
 
 def _print_table(cycle: str, n: int, rows: dict[str, dict], reference: str) -> None:
+    """One table per cycle and horizon, flushed so that a long run shows its progress."""
     ref = rows.get(reference, {}).get("p50")
     print(f"\n{cycle.upper()}, N = {n} ({_load()}, {os.cpu_count()} CPUs)")
     head = (f"{'controller':22s} {'p50 ms':>8s} {'p95 ms':>8s} {'max ms':>8s} {'solve p50':>9s} {'fail':>5s} "
@@ -242,6 +244,7 @@ def _print_table(cycle: str, n: int, rows: dict[str, dict], reference: str) -> N
             energy = f"{row['cooling_energy_Wh']:11.4f} {row['battery_energy_Wh']:11.3f} {row['violation_Ks']:8.4f}"
         print(f"{name:22s} {row['p50']:8.2f} {row['p95']:8.2f} {row['max']:8.1f} {row['solve_p50']:9.2f} "
               f"{row['failures']:5d} {row['fallbacks']:6d} {energy} {ratio}")
+    sys.stdout.flush()
 
 
 def main() -> None:
