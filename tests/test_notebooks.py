@@ -20,12 +20,13 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.i
 BUDGET_S = 180.0
 
 
-def test_the_four_notebooks_are_there_and_stored_without_outputs():
+def test_the_notebooks_are_there_and_stored_without_outputs():
     assert [p.name for p in NOTEBOOKS] == [
         "01_quickstart.ipynb",
         "02_single_layer_horizons.ipynb",
         "03_two_layer_ioch.ipynb",
         "04_solver_comparison.ipynb",
+        "05_sweeps.ipynb",
     ]
     for path in NOTEBOOKS:
         notebook = nbformat.read(path, as_version=4)
