@@ -238,7 +238,8 @@ def test_failing_solves_fall_back_to_the_thermostat_and_are_recorded(udds):
 def test_a_failure_after_good_steps_applies_the_shifted_plan(udds):
     """A solve that fails after good ones applies the next input of the last plan."""
     cycle = DriveCycle("udds-60s", udds.speed_mps[:61])
-    mpc = SingleLayerMPC(20, solver="clarabel")
+    # the strong proximal term spreads the cooling over the plan, so the plan at step 39 cools early
+    mpc = SingleLayerMPC(20, solver="clarabel", prox_kJ_per_kW2=1.0)
     good = simulate(cycle, mpc, t0_C=39.9)
     plans = {}
 
@@ -268,7 +269,7 @@ def test_a_failure_after_good_steps_applies_the_shifted_plan(udds):
             plans[k] = None if decision.solves[0].failed else self.last_plan.q_dot_W.copy()
             return decision
 
-    run = simulate(cycle, Recording(20, solver="clarabel"), t0_C=39.9)
+    run = simulate(cycle, Recording(20, solver="clarabel", prox_kJ_per_kW2=1.0), t0_C=39.9)
     np.testing.assert_array_equal(run.q_dot_W[:40], good.q_dot_W[:40])
     assert np.all(plans[39][1:4] < -100.0)  # the MPC was cooling: the shifted plan is not just "off"
     np.testing.assert_allclose(run.q_dot_W[40:43], plans[39][1:4], rtol=0, atol=1e-9)
