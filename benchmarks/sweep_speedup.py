@@ -1,6 +1,6 @@
 """Wall time of one sweep: serial vs a local process pool vs a Dask LocalCluster.
 
-The same grid (by default 24 closed loops on UDDS: no cooling and rule-based,
+The same grid (by default 24 closed loops on UDDS: rule-based and two-layer MPC,
 six start temperatures, two start SOCs) runs three ways in one invocation:
 
 * serial, in this process (:class:`qpbtm.sweep.SerialExecutor`);
@@ -9,11 +9,14 @@ six start temperatures, two start SOCs) runs three ways in one invocation:
   start-up timed apart from the sweep).
 
 The three alternate ``--repeat`` times and the best time of each is kept.
-It prints the wall times, the speed-ups over serial, whether the three result
-frames agree bit for bit (timing columns aside) and the load average, since
-other work on the machine distorts the ratio.
+It prints the wall times, the speed-ups over serial, how much slower a run
+is inside the parallel executor than alone (the sum of the runs' own wall
+times against the serial one's: two busy cores share caches and memory
+bandwidth, which caps the speed-up at workers / slow-down), whether the
+result frames agree bit for bit (wall and solver step times aside) and the
+load average, since other work on the machine distorts the ratio.
 
-    python benchmarks/sweep_speedup.py [--workers 2] [--controllers none,rule-based] [--repeat 3]
+    python benchmarks/sweep_speedup.py [--workers 2] [--controllers rule-based,two-layer] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import importlib
+import json
 import logging
 import os
 import time
@@ -41,8 +45,20 @@ def _grid(cycle: str, controllers: list[str]) -> dict:
     }
 
 
+def _untimed(solver_json: str | None) -> str | None:
+    """The per-layer solver statistics without their step times."""
+    if not isinstance(solver_json, str):
+        return solver_json
+    layers = json.loads(solver_json)
+    return json.dumps({name: {k: v for k, v in stats.items() if k != "time_ms"} for name, stats in layers.items()},
+                      sort_keys=True)
+
+
 def _physics(frame: pd.DataFrame) -> pd.DataFrame:
-    return frame.drop(columns=["wall_s"]).reset_index(drop=True)
+    """The result frame without what measures time (wall time, solver step times)."""
+    physics = frame.drop(columns=["wall_s"]).reset_index(drop=True)
+    physics["summary_solver"] = physics["summary_solver"].map(_untimed)
+    return physics
 
 
 def _timed(job) -> tuple[float, pd.DataFrame]:
@@ -55,7 +71,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--cycle", default="udds")
-    parser.add_argument("--controllers", default="none,rule-based", help="comma-separated controller names")
+    parser.add_argument("--controllers", default="rule-based,two-layer", help="comma-separated controller names")
     parser.add_argument("--repeat", type=int, default=3, help="best of this many sweeps per executor")
     args = parser.parse_args()
     controllers = args.controllers.split(",")
@@ -83,31 +99,32 @@ def main() -> None:
 
     # interleaved repeats, best of each: other load on the machine hits all three alike
     load_before = os.getloadavg()[0]
-    serial_s = pool_s = dask_s = float("inf")
+    best: dict[str, tuple[float, pd.DataFrame]] = {}
+    jobs = {
+        "serial (in process)": lambda: sweep_mod.sweep(grid, "serial"),
+        f"process pool, {args.workers} workers": pooled,
+        f"dask LocalCluster, {args.workers} workers": lambda: sweep_mod.sweep(grid, client),
+    }
     try:
         for _ in range(args.repeat):
-            seconds, serial = _timed(lambda: sweep_mod.sweep(grid, "serial"))
-            serial_s = min(serial_s, seconds)
-            seconds, pool = _timed(pooled)
-            pool_s = min(pool_s, seconds)
-            seconds, on_dask = _timed(lambda: sweep_mod.sweep(grid, client))
-            dask_s = min(dask_s, seconds)
+            for name, job in jobs.items():
+                seconds, frame = _timed(job)
+                if name not in best or seconds < best[name][0]:
+                    best[name] = (seconds, frame)
     finally:
         client.close()
         cluster.close()
+    serial_s, serial = best["serial (in process)"]
     failed = int(serial["error"].notna().sum())
-    mean_run_s = serial["wall_s"].mean()
-
-    same_pool = _physics(pool).equals(_physics(serial))
-    same_dask = _physics(on_dask).equals(_physics(serial))
-    print(f"mean single run: {mean_run_s:.3f} s; failed runs: {failed}; "
+    print(f"mean single run (serial): {serial['wall_s'].mean():.3f} s; failed runs: {failed}; "
           f"1-min load average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after")
-    print(f"{'executor':<34} {'wall_s':>8} {'speed-up':>9}  identical to serial")
-    print(f"{'serial (in process)':<34} {serial_s:8.2f} {1.0:9.2f}  -")
-    print(f"{f'process pool, {args.workers} workers':<34} {pool_s:8.2f} {serial_s / pool_s:9.2f}  {same_pool}")
-    print(f"{f'dask LocalCluster, {args.workers} workers':<34} {dask_s:8.2f} {serial_s / dask_s:9.2f}  {same_dask}"
-          f"   (+ {start_s:.2f} s cluster start)")
-
+    # a run slowed by its neighbour on the other core caps the speed-up at workers / slow-down
+    print(f"{'executor':<34} {'wall_s':>8} {'speed-up':>9} {'run slow-down':>14}  identical to serial")
+    for name, (seconds, frame) in best.items():
+        slowdown = frame["wall_s"].sum() / serial["wall_s"].sum()
+        same = "-" if frame is serial else str(_physics(frame).equals(_physics(serial)))
+        print(f"{name:<34} {seconds:8.2f} {serial_s / seconds:9.2f} {slowdown:14.2f}  {same}")
+    print(f"dask LocalCluster start-up (not in its wall_s): {start_s:.2f} s")
 
 if __name__ == "__main__":
     main()
