@@ -65,12 +65,12 @@ class BatteryPlant:
         r = bat.r_pack.scalar(soc, temp_C)
         p_temp = self._cooling.a_c * q_dot_W
         p_max = max_discharge_power_W(uoc, r, bat.voltage_min_V)
+        if p_temp > p_max:  # traction cannot make up for it: it would have to regenerate
+            raise PowerLimitError(f"cooling power {p_temp:.1f} W exceeds what the pack can deliver ({p_max:.1f} W)")
         p_trac = min(p_trac_demand_W, self._motor_cap_W, p_max - p_temp)
         power = p_trac + p_temp
-        disc = uoc * uoc - 4.0 * r * power
-        if disc < 0:  # only when the cooler alone asks for more than the pack has
-            raise PowerLimitError(f"cooling power {p_temp:.1f} W exceeds what the pack can deliver ({p_max:.1f} W)")
-        current = 2.0 * power / (uoc + math.sqrt(disc))
+        # power <= p_max <= U_oc^2 / 4R: the discriminant is >= 0 but for rounding
+        current = 2.0 * power / (uoc + math.sqrt(max(uoc * uoc - 4.0 * r * power, 0.0)))
         heat = current * current * r
         return (
             (heat + q_dot_W) / bat.thermal_capacity_J_per_K,

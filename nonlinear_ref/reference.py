@@ -42,7 +42,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .battery import max_discharge_power_W, operating_point, rates_jacobian
-from .errors import ConfigError, SolverError
+from .errors import ConfigError, PowerLimitError, SolverError
 from .params import Preset
 from .plant import BatteryPlant
 from .problem import CostWeights, economic_cost_kJ, limit_excess
@@ -297,7 +297,6 @@ def solve_nmpc(
     started = time.perf_counter()
     p_dem = _check_problem(preset, temp0_C, soc0, p_trac_W, dt_s)
     cool = preset.cooling
-    lim = preset.limits
     n = p_dem.size
     lo_kW, hi_kW = cool.q_dot_min_W / 1e3, cool.q_dot_max_W / 1e3
     if q_dot_init_W is None:
@@ -630,11 +629,11 @@ class VectorPlant:
         def rates(t, s):
             uoc = self._ocv(s, t)
             r = self._r(s, t)
-            power = np.minimum(p_dem, _pack_limit_W(uoc, r, v_min) - p_temp) + p_temp
-            disc = uoc * uoc - 4.0 * r * power
-            if np.any(disc < 0):
+            limit = _pack_limit_W(uoc, r, v_min)
+            if np.any(p_temp > limit):
                 raise PowerLimitError(f"cooling power {float(np.max(p_temp)):.1f} W exceeds what the pack can deliver")
-            current = 2.0 * power / (uoc + np.sqrt(disc))
+            power = np.minimum(p_dem, limit - p_temp) + p_temp
+            current = 2.0 * power / (uoc + np.sqrt(np.maximum(uoc * uoc - 4.0 * r * power, 0.0)))
             return (current * current * r + q) / mc, -current / c_as
 
         n = max(1, round(substeps_per_s * dt_s))

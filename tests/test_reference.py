@@ -8,6 +8,7 @@ plant, and the offline optimum against the closed loops of other controllers.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -25,7 +26,7 @@ from nonlinear_ref.reference import (
     solve_offline_nlp,
 )
 from nonlinear_ref.vehicle import traction_power_W
-from qpbtm import SUMMARY_KEYS, ConfigError, ExactForecast, NoCooling, RuleBased, simulate
+from qpbtm import SUMMARY_KEYS, ConfigError, ExactForecast, NoCooling, PowerLimitError, RuleBased, simulate
 from qpbtm.cycles import DriveCycle
 from qpbtm.mpc.reference import NmpcReferenceController, OfflineOptimalController
 from qpbtm.runner import RunOptions, build_controller, run
@@ -259,3 +260,18 @@ def test_offline_controller_needs_the_whole_cycle(preset):
 def test_nmpc_controller_rejects_a_bad_horizon(bad):
     with pytest.raises(ConfigError, match="horizon_s"):
         NmpcReferenceController(bad)
+
+
+def test_vector_plant_refuses_a_cooler_the_pack_cannot_supply(preset):
+    # a cooler drawing 30 W per W of heat removed: 90 kW at full cooling,
+    # beyond the ~56 kW the pack delivers at 35 degC, SOC 0.5
+    greedy = dataclasses.replace(preset, cooling=dataclasses.replace(preset.cooling, a_c=-30.0))
+    plant = VectorPlant(greedy)
+    temp, soc = np.array([35.0, 35.0]), np.array([0.5, 0.5])
+    # 30 kW for 1 kW of cooling is deliverable (and heats the pack more than it cools)
+    ok_temp, _ = plant.step(temp, soc, np.zeros(2), np.array([-100.0, -1000.0]), 1.0, 10)
+    assert ok_temp[0] < 35.0 < ok_temp[1]
+    with pytest.raises(PowerLimitError, match="cooling power 90000.0 W exceeds"):
+        plant.step(temp, soc, np.zeros(2), np.array([-100.0, -3000.0]), 1.0, 10)
+    with pytest.raises(PowerLimitError, match="exceeds what the pack can deliver"):
+        BatteryPlant(greedy).step(35.0, 0.5, 0.0, -3000.0)

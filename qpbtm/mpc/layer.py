@@ -270,7 +270,7 @@ class HorizonQP:
         the tracked ``(temp_C, soc)`` at steps 1..N; ``violation_K`` the IOCH
         delta of Eq. (20).
         """
-        spec, n = self.spec, self.spec.n_steps
+        spec = self.spec
         kx, ks = self.kJ_per_K, self.kJ_per_soc
         pat, slots = self._a_pattern, self._a_slots
         temp_bar, soc_bar, q_bar = point
