@@ -108,21 +108,24 @@ class RatesJacobian(NamedTuple):
     heat_W: np.ndarray
 
 
-def rates_jacobian(battery: BatteryParams, a_c: float, temp_C, soc, p_trac_W, q_dot_W) -> RatesJacobian:
+def rates_jacobian(battery: BatteryParams, a_c: float, temp_C, soc, p_trac_W, q_dot_W, tables=None) -> RatesJacobian:
     """Right-hand side of the model and its analytic Jacobian in (T, SOC, Q_dot).
 
     With ``D = sqrt(U_oc^2 - 4 R P)`` implicit differentiation of
     ``R I^2 - U_oc I + P = 0`` gives ``dI/dU_oc = -I/D``, ``dI/dR = I^2/D``
     and ``dI/dP = 1/D``; the table derivatives carry these to T and SOC and
-    ``dP/dQ_dot = a_c`` to the input.
+    ``dP/dQ_dot = a_c`` to the input. ``tables``, if given, is what
+    ``battery.ocv_pack.evaluate`` and ``battery.r_pack.evaluate`` return at
+    ``(soc, temp_C)``, for a caller that needs them too.
 
     Raises
     ------
     PowerLimitError
         Where the total power ``P_trac + a_c Q_dot`` cannot be delivered.
     """
-    uoc, uoc_s, uoc_t = battery.ocv_pack.evaluate(soc, temp_C)
-    r, r_s, r_t = battery.r_pack.evaluate(soc, temp_C)
+    if tables is None:
+        tables = battery.ocv_pack.evaluate(soc, temp_C), battery.r_pack.evaluate(soc, temp_C)
+    (uoc, uoc_s, uoc_t), (r, r_s, r_t) = tables
     power = np.asarray(p_trac_W, dtype=float) + a_c * np.asarray(q_dot_W, dtype=float)
     current = np.asarray(current_A(power, uoc, r), dtype=float)
     root = uoc - 2.0 * r * current

@@ -72,26 +72,51 @@ class SocTempTable:
         return SocTempTable(self.soc, self.temp_C, self.values * factor, self.unit if unit is None else unit)
 
     @cached_property
-    def _lists(self):
-        return self.soc.tolist(), self.temp_C.tolist(), self.values.tolist()
+    def _last_cell(self) -> list:
+        """The cell :meth:`scalar` used last: ``[(s_lo, s_hi, t_lo, t_hi, 1/h_s, 1/h_t, c0, c_s, c_t, c_st)]``."""
+        return [None]
 
     def scalar(self, soc: float, temp_C: float) -> float:
-        """Interpolated value at one point, in plain Python (fast for the plant's inner loop)."""
-        s_axis, t_axis, v = self._lists
-        s = min(max(soc, s_axis[0]), s_axis[-1])
-        t = min(max(temp_C, t_axis[0]), t_axis[-1])
-        i = min(bisect_right(s_axis, s) - 1, len(s_axis) - 2)
-        j = min(bisect_right(t_axis, t) - 1, len(t_axis) - 2)
-        ws = (s - s_axis[i]) / (s_axis[i + 1] - s_axis[i])
-        wt = (t - t_axis[j]) / (t_axis[j + 1] - t_axis[j])
-        row0, row1 = v[i], v[i + 1]
-        lo = row0[j] + wt * (row0[j + 1] - row0[j])
-        hi = row1[j] + wt * (row1[j + 1] - row1[j])
-        return lo + ws * (hi - lo)
+        """Interpolated value at one point, in plain Python (fast for the plant's inner loop).
+
+        A plant state moves little between calls, so the last cell is tried
+        first; it is kept as one tuple, replaced whole, so threads sharing a
+        table never see half of one.
+        """
+        cell = self._last_cell[0]
+        if cell is None or not (cell[0] <= soc <= cell[1] and cell[2] <= temp_C <= cell[3]):
+            cell = self._find_cell(soc, temp_C)
+            s, t = min(max(soc, self.soc[0]), self.soc[-1]), min(max(temp_C, self.temp_C[0]), self.temp_C[-1])
+        else:
+            s, t = soc, temp_C
+        s_lo, _, t_lo, _, inv_hs, inv_ht, c0, c_s, c_t, c_st = cell
+        ws = (s - s_lo) * inv_hs
+        return c0 + ws * c_s + (t - t_lo) * inv_ht * (c_t + ws * c_st)
+
+    def _find_cell(self, soc: float, temp_C: float) -> tuple:
+        s_axis, t_axis = self.soc, self.temp_C
+        i = min(max(bisect_right(s_axis, soc) - 1, 0), s_axis.size - 2)
+        j = min(max(bisect_right(t_axis, temp_C) - 1, 0), t_axis.size - 2)
+        base, along_soc, along_t, twist, h_s, h_t = self._cells
+        k = i * h_t.size + j
+        cell = (float(s_axis[i]), float(s_axis[i + 1]), float(t_axis[j]), float(t_axis[j + 1]),
+                1.0 / float(h_s[i]), 1.0 / float(h_t[j]),
+                float(base[k]), float(along_soc[k]), float(along_t[k]), float(twist[k]))
+        self._last_cell[0] = cell
+        return cell
 
     def __call__(self, soc, temp_C):
         """Interpolated value at ``(soc, temp_C)`` (broadcasting)."""
         return self.evaluate(soc, temp_C)[0]
+
+    @cached_property
+    def _cells(self):
+        """Per cell (flattened, SOC-major): value at its low corner, slopes and twist per unit weight."""
+        v = self.values
+        v00, v01, v10, v11 = v[:-1, :-1], v[:-1, 1:], v[1:, :-1], v[1:, 1:]
+        along_soc, along_t = v10 - v00, v01 - v00
+        return (v00.ravel(), along_soc.ravel(), along_t.ravel(), (v11 - v10 - along_t).ravel(),
+                np.diff(self.soc), np.diff(self.temp_C))
 
     def evaluate(self, soc, temp_C):
         """Value and partial derivatives at ``(soc, temp_C)``.
@@ -103,35 +128,28 @@ class SocTempTable:
             (per kelvin). Where an axis is clamped its derivative is zero. On
             a breakpoint the derivative of the cell to the right is returned.
         """
-        s, t = np.broadcast_arrays(np.asarray(soc, dtype=float), np.asarray(temp_C, dtype=float))
-        i, ws, ds_in = _locate(self.soc, s)
-        j, wt, dt_in = _locate(self.temp_C, t)
-        v = self.values
-        v00 = v[i, j]
-        v01 = v[i, j + 1]
-        v10 = v[i + 1, j]
-        v11 = v[i + 1, j + 1]
-        lo = v00 + wt * (v01 - v00)
-        hi = v10 + wt * (v11 - v10)
-        value = lo + ws * (hi - lo)
-        h_s = self.soc[i + 1] - self.soc[i]
-        h_t = self.temp_C[j + 1] - self.temp_C[j]
-        d_soc = np.where(ds_in, (hi - lo) / h_s, 0.0)
-        left = v10 - v00
-        right = v11 - v01
-        d_t = np.where(dt_in, ((v01 - v00) + ws * (right - left)) / h_t, 0.0)
+        s, t = np.asarray(soc, dtype=float), np.asarray(temp_C, dtype=float)
+        if s.shape != t.shape:
+            s, t = np.broadcast_arrays(s, t)
+        base, along_soc, along_t, twist, h_s, h_t = self._cells
+        i, ws, ds_in = _locate(self.soc, h_s, s)
+        j, wt, dt_in = _locate(self.temp_C, h_t, t)
+        cell = i * h_t.size + j
+        c_s, c_t, c_st = along_soc[cell], along_t[cell], twist[cell]
+        value = base[cell] + ws * c_s + wt * (c_t + ws * c_st)
+        d_soc = ds_in * (c_s + wt * c_st) / h_s[i]
+        d_t = dt_in * (c_t + ws * c_st) / h_t[j]
         if value.ndim == 0:
             return float(value), float(d_soc), float(d_t)
         return value, d_soc, d_t
 
 
-def _locate(axis: np.ndarray, x: np.ndarray):
-    """Cell index, weight in the cell, and whether ``x`` lies inside the axis."""
+def _locate(axis: np.ndarray, steps: np.ndarray, x: np.ndarray):
+    """Cell index, weight in the cell, and whether ``x`` lies inside the axis (``steps = diff(axis)``)."""
     inside = (x >= axis[0]) & (x <= axis[-1])
-    xc = np.clip(x, axis[0], axis[-1])
-    idx = np.clip(np.searchsorted(axis, xc, side="right") - 1, 0, axis.size - 2)
-    w = (xc - axis[idx]) / (axis[idx + 1] - axis[idx])
-    return idx, w, inside
+    xc = np.minimum(np.maximum(x, axis[0]), axis[-1])
+    idx = np.minimum(np.searchsorted(axis, xc, side="right") - 1, steps.size - 1)
+    return idx, (xc - axis[idx]) / steps[idx], inside
 
 
 def load_table(filename: str, unit: str, scale: float = 1.0) -> SocTempTable:

@@ -68,12 +68,12 @@ class FullModel:
         s = np.asarray(soc, dtype=float)
         q = np.asarray(q_dot_W, dtype=float)
         p = _blocks(p_blocks_W, temp.size).mean(axis=1)
-        uoc = bat.ocv_pack(s, temp)
-        r = bat.r_pack(s, temp)
+        tables = bat.ocv_pack.evaluate(s, temp), bat.r_pack.evaluate(s, temp)
+        uoc, r = tables[0][0], tables[1][0]
         v_min = bat.voltage_min_V
         p_max = np.where(v_min >= 0.5 * uoc, v_min * (uoc - v_min) / r, uoc * uoc / (4.0 * r))
         p = np.minimum(p, 0.999 * p_max - a_c * q)
-        rj = rates_jacobian(bat, a_c, temp, s, p, q)
+        rj = rates_jacobian(bat, a_c, temp, s, p, q, tables)
         dt = self.dt_s
         return Linearization(
             temp + dt * rj.dT_dt,
