@@ -87,8 +87,10 @@ class OsqpBackend:
     #: (UDDS, N = 180: median 525 instead of 25) for no visible gain.
     #: ``eps_abs = eps_rel = 1e-4``: ten times tighter than OSQP's own
     #: defaults, which on a few steps leave Q_dot tens of watts outside its
-    #: bounds (the layer rejects such a solve); a relative 1e-5 makes OSQP
-    #: reach ``max_iter`` on most steps at N = 180.
+    #: bounds (the layer rejects such a solve). Errors of a few watts remain
+    #: and add up (N = 180 on NYCC from 35 degC, where nothing needs cooling:
+    #: 0.33 Wh of cooling); 3e-5 fails on 3-4 steps of UDDS and NYCC at
+    #: N = 10 and 60, and 1e-5 reaches ``max_iter`` on most steps at N = 180.
     DEFAULTS: Mapping[str, Any] = {
         "eps_abs": 1e-4,
         "eps_rel": 1e-4,
