@@ -437,7 +437,8 @@ class QPLayer:
             solve_ms += result.solve_ms
             if not result.ok:
                 break
-            q_new, temp_new, soc_new, _ = self.qp.unpack(result.x, temp0_C, soc0)
+            solution = self.qp.unpack(result.x, temp0_C, soc0)
+            q_new, temp_new, soc_new, _ = solution
             step_W = float(np.max(np.abs(q_new - point[2])))
             point = (temp_new[:n], soc_new[:n], q_new)
             x_warm, y_warm = result.x, result.y
@@ -460,7 +461,7 @@ class QPLayer:
             record["total_ms"] = 1e3 * (time.perf_counter() - tic)
             return None, record
         self._last = (result.x, result.y, temp0_C, soc0)
-        q_dot, temp, soc, eps = self.qp.unpack(result.x, temp0_C, soc0)
+        q_dot, temp, soc, eps = solution
         plan = Plan(q_dot, temp, soc, self.spec.dt_s, result.status, iterations, done, self.preset,
                     self.spec.weights, float(q_prev_W), p_blocks_W.mean(axis=1), eps)
         self.last_plan = plan
