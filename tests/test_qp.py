@@ -108,6 +108,15 @@ def test_layer_pattern_has_the_documented_blocks(layer_qps):
     assert sp.triu(qp.P).nnz == qp.P.nnz  # upper triangle only, as OSQP wants it
 
 
+def test_layer_qps_are_scaled(layer_qps):
+    """Every finite number of the QPs is at most 1e3 (with the charge in kJ its bounds reached 1.6e4)."""
+    for qp in layer_qps:
+        bounds = np.concatenate([qp.l, qp.u])
+        bounds = bounds[np.isfinite(bounds)]
+        largest = max(np.abs(qp.P.data).max(), np.abs(qp.q).max(), np.abs(qp.A.data).max(), np.abs(bounds).max())
+        assert largest <= 1e3
+
+
 # -- every backend on the same QPs -------------------------------------------------
 
 

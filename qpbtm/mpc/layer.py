@@ -52,12 +52,14 @@ FIRST_ORDER_BACKENDS = ("osqp", "qpsolvers:osqp", "qpsolvers:scs", "cvxpy", "cvx
 def default_prox_kJ_per_kW2(solver: str) -> float:
     """Proximal weight a backend needs: 1 kJ/kW^2 for ADMM, 0.01 for the others.
 
-    On this nearly linear cost OSQP reaches its iteration limit on most UDDS
-    steps with 0.01 and converges with 1. The term vanishes at a converged SQP
-    iterate, but it slows the SQP (30 QPs stay up to 1.8 % above the exact
-    NMPC optimum with 1, reach it with 0.01) and makes the real-time iteration
-    ramp its input over a few steps, so interior-point and active-set backends
-    get the small weight.
+    On this nearly linear cost OSQP's solutions at its tolerance lie watts to
+    tens of watts from the optimum, and the closer to an LP, the further: with
+    0.01 the UDDS closed loop (N = 60) cools 14.11 Wh against Clarabel's
+    13.76, with 1 it cools 13.99 Wh, within 0.3 % of Clarabel at the same
+    weight. The term vanishes at a converged SQP iterate, but it slows the SQP
+    (30 QPs stay up to 1.8 % above the exact NMPC optimum with 1, reach it
+    with 0.01) and makes the real-time iteration ramp its input over a few
+    steps, so interior-point and active-set backends get the small weight.
     """
     return 1.0 if solver in FIRST_ORDER_BACKENDS else 0.01
 #: A solution whose inputs lie outside the actuator range by more than this
