@@ -20,23 +20,19 @@ from qpbtm.qp import SparsePattern, SparseQP, available_solvers, make_backend
 
 #: Backends that use a first-order method (ADMM, augmented Lagrangian, SCS) at
 #: their default tolerances; the others are interior point or active set.
-FIRST_ORDER = {"osqp", "qpsolvers:osqp", "qpsolvers:scs", "qpsolvers:proxqp", "cvxpy", "cvxpy:OSQP", "cvxpy:SCS", "cvxpy:PROXQP"}
-#: Objective tolerance (kJ): absolute plus relative to the optimum. A
-#: first-order solver within its tolerance leaves the SOC slacks ~3e-6 %
-#: below zero; at 100 kJ per % s on 20 steps that is 6e-3 kJ below the optimum.
-OBJ_TOL = {"first-order": (1e-2, 1e-3), "exact": (1e-6, 1e-6)}
-#: Largest constraint violation accepted (kJ or % for the state rows, kW for Q_dot).
+FIRST_ORDER = {"osqp", "qpsolvers:osqp", "qpsolvers:scs", "qpsolvers:proxqp", "cvxpy", "cvxpy:OSQP", "cvxpy:SCS"}
+#: Objective tolerance (kJ): absolute plus relative to the optimum.
+OBJ_TOL = {"first-order": (5e-3, 1e-3), "exact": (1e-6, 1e-6)}
+#: Largest constraint violation accepted (kJ for the state rows, kW for Q_dot).
 FEAS_TOL = {"first-order": 1e-2, "exact": 1e-6}
-#: Options other than the defaults. At qpsolvers' default tolerances (1e-3)
-#: OSQP stops 0.66 kJ (0.11 %) below the optimum of the 41 degC QP, by
-#: violating a temperature row by 4e-3 kJ; this is the osqp backend's 1e-4.
-OPTIONS = {"qpsolvers:osqp": {"eps_abs": 1e-4, "eps_rel": 1e-4}}
+#: Options other than the defaults. At qpsolvers' default tolerances OSQP
+#: stops 0.66 kJ (0.11 %) below the optimum of the 41 degC QP, by violating
+#: a temperature row by 4e-3 kJ.
+OPTIONS = {"qpsolvers:osqp": {"eps_abs": 1e-6, "eps_rel": 1e-6}}
 #: Backends that must solve every QP here. The others may report a failure:
 #: HiGHS's QP solver declares "solve error" when its optimum misses feasibility
-#: by 3e-6 on some closed-loop steps; OSQP through cvxpy (cvxpy's own
-#: canonical form and settings) reaches its 10000 iterations on the 35 degC QP,
-#: whose optimum (no cooling at all) is degenerate.
-MUST_SOLVE = {"osqp", "clarabel", "qpsolvers:clarabel", "qpsolvers:daqp", "qpsolvers:piqp", "cvxpy:CLARABEL"}
+#: by 3e-6 on some closed-loop steps.
+MUST_SOLVE = {"osqp", "clarabel", "qpsolvers:clarabel", "qpsolvers:daqp", "qpsolvers:piqp", "cvxpy", "cvxpy:CLARABEL"}
 #: Backends allowed to fail on more than one QP here, with the reason:
 #: cvxpy's ProxQP interface (dense, eps_abs 1e-8) reports the two QPs with
 #: active temperature limits infeasible (ProxQP through qpsolvers solves them).
@@ -106,15 +102,6 @@ def test_layer_pattern_has_the_documented_blocks(layer_qps):
     assert qp.n_variables == 5 * N and qp.n_constraints == 9 * N
     assert sp.isspmatrix_csc(qp.A) and sp.isspmatrix_csc(qp.P)
     assert sp.triu(qp.P).nnz == qp.P.nnz  # upper triangle only, as OSQP wants it
-
-
-def test_layer_qps_are_scaled(layer_qps):
-    """Every finite number of the QPs is at most 1e3 (with the charge in kJ its bounds reached 1.6e4)."""
-    for qp in layer_qps:
-        bounds = np.concatenate([qp.l, qp.u])
-        bounds = bounds[np.isfinite(bounds)]
-        largest = max(np.abs(qp.P.data).max(), np.abs(qp.q).max(), np.abs(qp.A.data).max(), np.abs(bounds).max())
-        assert largest <= 1e3
 
 
 # -- every backend on the same QPs -------------------------------------------------

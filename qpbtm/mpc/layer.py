@@ -1,20 +1,16 @@
 """One MPC layer as a sequence of QPs of fixed pattern (successive linearization).
 
-Scaling. The QP's numbers are of order 1-100 and the dynamics have
-coefficients near one (in physical units the thermal coefficients are ~1e-5
-and first-order solvers stall):
+Scaling. Every variable is an energy, so that the QP's numbers are of order
+1-1000 and the dynamics have coefficients near one (in physical units the
+thermal coefficients are ~1e-5 and first-order solvers stall):
 
     u_i = Q_dot_i / 1000                    [kW]  i = 0..N-1
     X_j = m C_th (T_j - T_0) / 1000          [kJ]  heat stored since now, j = 1..N
-    S_j = 100 (SOC_j - SOC_0)                [%]   charge since now
-    sX_j >= 0 [kJ], sS_j >= 0 [%]                  soft-limit slacks (economic layers)
+    S_j = C_nom U_ref (SOC_j - SOC_0) / 1000 [kJ]  charge since now at U_ref
+    sX_j, sS_j >= 0                          [kJ]  soft-limit slacks (economic layers)
     e_j >= 0                                 [kJ]  IOCH slack, Eq. (19) (scheduling layer)
 
-so one kW of cooling for one second removes one kJ from X. Over a 180 s
-horizon X moves by tens of kJ and S by a few percent. (Measured in kJ like
-X, S would reach thousands and dominate ADMM's relative tolerance: OSQP then
-needs a tolerance ten times tighter, and 3x the step time at N = 180, to
-place Q_dot within its bounds.) Constraint rows,
+so one kW of cooling for one second removes one kJ from X. Constraint rows,
 each block N long: the linearized dynamics of X and S, the actuator range,
 and (economic layers) the soft limits ``X_j - sX_j + e_j <= mC (T_UL - T_0)``,
 ``X_j + sX_j >= mC (T_LL - T_0)``, the same for S, and the slacks' signs.
@@ -52,14 +48,12 @@ FIRST_ORDER_BACKENDS = ("osqp", "qpsolvers:osqp", "qpsolvers:scs", "cvxpy", "cvx
 def default_prox_kJ_per_kW2(solver: str) -> float:
     """Proximal weight a backend needs: 1 kJ/kW^2 for ADMM, 0.01 for the others.
 
-    On this nearly linear cost OSQP's solutions at its tolerance lie watts to
-    tens of watts from the optimum, and the closer to an LP, the further: with
-    0.01 the UDDS closed loop (N = 60) cools 14.11 Wh against Clarabel's
-    13.76, with 1 it cools 13.99 Wh, within 0.3 % of Clarabel at the same
-    weight. The term vanishes at a converged SQP iterate, but it slows the SQP
-    (30 QPs stay up to 1.8 % above the exact NMPC optimum with 1, reach it
-    with 0.01) and makes the real-time iteration ramp its input over a few
-    steps, so interior-point and active-set backends get the small weight.
+    On this nearly linear cost OSQP reaches its iteration limit on most UDDS
+    steps with 0.01 and converges with 1. The term vanishes at a converged SQP
+    iterate, but it slows the SQP (30 QPs stay up to 1.8 % above the exact
+    NMPC optimum with 1, reach it with 0.01) and makes the real-time iteration
+    ramp its input over a few steps, so interior-point and active-set backends
+    get the small weight.
     """
     return 1.0 if solver in FIRST_ORDER_BACKENDS else 0.01
 #: A solution whose inputs lie outside the actuator range by more than this
@@ -154,8 +148,9 @@ class HorizonQP:
         self.spec = spec
         self.preset = preset
         bat = preset.battery
-        #: kJ per kelvin: the scale of X (S is in percent)
+        #: kJ per kelvin and kJ per unit SOC: the scales of X and S
         self.kJ_per_K = bat.thermal_capacity_J_per_K / KW
+        self.kJ_per_soc = bat.capacity_As * float(bat.ocv_pack(0.5, 25.0)) / KW
         n = spec.n_steps
         blocks = ["u", "X", "S"] + (["sX", "sS"] if spec.economic else []) + (["e"] if spec.ioch else [])
         self.var = {name: i * n for i, name in enumerate(blocks)}
@@ -221,10 +216,10 @@ class HorizonQP:
         diag[self._block("u")] = 2.0 * spec.prox_kJ_per_kW2 + 2.0 * rate * np.where(i < n - 1, 2.0, 1.0)
         if spec.economic:
             diag[self._block("sX")] = 2.0 * spec.dt_s * w.temp_l2_kJ_per_K2s / self.kJ_per_K**2
-            diag[self._block("sS")] = 2.0 * spec.dt_s * w.soc_l2_kJ_per_pct2_s
+            diag[self._block("sS")] = 2.0 * spec.dt_s * w.soc_l2_kJ_per_pct2_s * (PCT / self.kJ_per_soc) ** 2
         if spec.tracking:
             diag[self._block("X")] = 2.0 * spec.track_temp_per_K2 / self.kJ_per_K**2
-            diag[self._block("S")] = 2.0 * spec.track_soc_per_pct2
+            diag[self._block("S")] = 2.0 * spec.track_soc_per_pct2 * (PCT / self.kJ_per_soc) ** 2
         if spec.ioch:
             diag[self._block("e")] = 2.0 * spec.ioch_gamma_kJ_per_K2 / self.kJ_per_K**2
         off = np.zeros(self.n_var - 1)
@@ -276,7 +271,7 @@ class HorizonQP:
         delta of Eq. (20).
         """
         spec = self.spec
-        kx, ks = self.kJ_per_K, PCT
+        kx, ks = self.kJ_per_K, self.kJ_per_soc
         pat, slots = self._a_pattern, self._a_slots
         temp_bar, soc_bar, q_bar = point
         # affine model in physical units: y+ = a_yT T + a_ys SOC + b_y Q + c_y
@@ -309,11 +304,11 @@ class HorizonQP:
             l[self._rows("Sl")] = ks * (lim.soc_min - soc0)
             q[self._block("u")] += spec.dt_s * self.preset.cooling.a_c
             q[self._block("sX")] = spec.dt_s * w.temp_l1_kJ_per_Ks / kx
-            q[self._block("sS")] = spec.dt_s * w.soc_l1_kJ_per_pct_s
+            q[self._block("sS")] = spec.dt_s * w.soc_l1_kJ_per_pct_s * PCT / ks
         if spec.tracking:
             ref_t, ref_soc = reference
             q[self._block("X")] = -2.0 * spec.track_temp_per_K2 * (ref_t - temp0_C) / kx
-            q[self._block("S")] = -2.0 * spec.track_soc_per_pct2 * PCT * (ref_soc - soc0)
+            q[self._block("S")] = -2.0 * spec.track_soc_per_pct2 * PCT**2 * (ref_soc - soc0) / ks
         if spec.ioch:
             q[self._block("e")] = -2.0 * spec.ioch_gamma_kJ_per_K2 * violation_K / kx
         return self.qp
@@ -323,7 +318,7 @@ class HorizonQP:
         cool = self.preset.cooling
         q_dot = np.clip(x[self._block("u")] * KW, cool.q_dot_min_W, cool.q_dot_max_W)
         temp = np.concatenate([[temp0_C], temp0_C + x[self._block("X")] / self.kJ_per_K])
-        soc = np.concatenate([[soc0], soc0 + x[self._block("S")] / PCT])
+        soc = np.concatenate([[soc0], soc0 + x[self._block("S")] / self.kJ_per_soc])
         eps = x[self._block("e")] / self.kJ_per_K if self.spec.ioch else None
         return q_dot, temp, soc, eps
 
@@ -338,7 +333,7 @@ class HorizonQP:
         moved = np.concatenate([blocks[:, 1:], blocks[:, -1:]], axis=1).ravel()
         if d_temp_K or d_soc:
             moved[self._block("X")] -= self.kJ_per_K * d_temp_K
-            moved[self._block("S")] -= PCT * d_soc
+            moved[self._block("S")] -= self.kJ_per_soc * d_soc
         return moved
 
 

@@ -85,15 +85,12 @@ class OsqpBackend:
     #: ``check_dualgap`` off: OSQP 1.x also waits for the duality gap to
     #: close, which on these nearly linear QPs takes ~20x the iterations
     #: (UDDS, N = 180: median 525 instead of 25) for no visible gain.
-    #: ``eps_abs = eps_rel = 1e-4``: ten times tighter than OSQP's own
-    #: defaults, which on a few steps leave Q_dot tens of watts outside its
-    #: bounds (the layer rejects such a solve). Errors of a few watts remain
-    #: and add up (N = 180 on NYCC from 35 degC, where nothing needs cooling:
-    #: 0.33 Wh of cooling); 3e-5 fails on 3-4 steps of UDDS and NYCC at
-    #: N = 10 and 60, and 1e-5 reaches ``max_iter`` on most steps at N = 180.
+    #: ``eps_rel`` 1e-5: the charge rows (S, ~1e3 kJ) make a relative 1e-4
+    #: loose enough to leave Q_dot tens of watts outside its bounds on a
+    #: few steps, which the layer then rejects.
     DEFAULTS: Mapping[str, Any] = {
         "eps_abs": 1e-4,
-        "eps_rel": 1e-4,
+        "eps_rel": 1e-5,
         "check_dualgap": False,
         "max_iter": 4000,
         "polishing": True,
