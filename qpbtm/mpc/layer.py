@@ -10,7 +10,11 @@ thermal coefficients are ~1e-5 and first-order solvers stall):
     sX_j, sS_j >= 0                          [kJ]  soft-limit slacks (economic layers)
     e_j >= 0                                 [kJ]  IOCH slack, Eq. (19) (scheduling layer)
 
-so one kW of cooling for one second removes one kJ from X. Constraint rows,
+so one kW of cooling for one second removes one kJ from X. (S in percent
+of SOC instead, of order 1 rather than 1000, was measured and dropped: OSQP's
+own step got 1.6x faster, but the closed loops moved further from
+Clarabel's, and OSQP through cvxpy or qpsolvers at their own tolerances
+failed on a third to most of the UDDS steps.) Constraint rows,
 each block N long: the linearized dynamics of X and S, the actuator range,
 and (economic layers) the soft limits ``X_j - sX_j + e_j <= mC (T_UL - T_0)``,
 ``X_j + sX_j >= mC (T_LL - T_0)``, the same for S, and the slacks' signs.
