@@ -85,12 +85,13 @@ class OsqpBackend:
     #: ``check_dualgap`` off: OSQP 1.x also waits for the duality gap to
     #: close, which on these nearly linear QPs takes ~20x the iterations
     #: (UDDS, N = 180: median 525 instead of 25) for no visible gain.
-    #: ``eps_rel`` 1e-5: the charge rows (S, ~1e3 kJ) make a relative 1e-4
+    #: ``eps_rel`` 3e-5: the charge rows (S, ~1e3 kJ) make a relative 1e-4
     #: loose enough to leave Q_dot tens of watts outside its bounds on a
-    #: few steps, which the layer then rejects.
+    #: few steps (UDDS, N = 180: 2), which the layer then rejects; 1e-5
+    #: gives the same closed loops (within 0.02 %) in 1.4x the step time.
     DEFAULTS: Mapping[str, Any] = {
         "eps_abs": 1e-4,
-        "eps_rel": 1e-5,
+        "eps_rel": 3e-5,
         "check_dualgap": False,
         "max_iter": 4000,
         "polishing": True,
