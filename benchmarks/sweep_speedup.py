@@ -126,5 +126,6 @@ def main() -> None:
         print(f"{name:<34} {seconds:8.2f} {serial_s / seconds:9.2f} {slowdown:14.2f}  {same}")
     print(f"dask LocalCluster start-up (not in its wall_s): {start_s:.2f} s")
 
+
 if __name__ == "__main__":
     main()
