@@ -94,36 +94,24 @@ def plot_runs(
     names = [r.controller for r in runs] if labels is None else [str(label) for label in labels]
     if len(names) != len(runs):
         raise ConfigError(f"plot_runs got {len(runs)} results but {len(names)} labels; give one label per result")
-    limits = runs[0].preset.limits
 
     fig = RunFigure(figsize=(9.0, 7.5), layout="constrained")
     ax_temp, ax_soc, ax_cool = fig.subplots(3, 1, sharex=True)
     colors = [f"C{i % 10}" for i in range(len(runs))]
-
+    _state_panels(ax_temp, ax_soc, runs, names, colors, ["-"] * len(runs))
+    single = len(runs) == 1
     for run, name, color in zip(runs, names, colors):
-        ax_temp.plot(run.time_s, run.temp_C, color=color, label=name)
-        ax_soc.plot(run.time_s, 100.0 * run.soc, color=color, label=name)
         q_kW = np.append(run.q_dot_W, run.q_dot_W[-1]) / 1e3
         p_kW = np.append(run.p_temp_W, run.p_temp_W[-1]) / 1e3
-        single = len(runs) == 1
         ax_cool.plot(run.time_s, q_kW, color=color, drawstyle="steps-post",
                      label=r"$\dot Q$ (heat flow into the pack)" if single else name)
         ax_cool.plot(run.time_s, p_kW, color="tab:red" if single else color, linestyle="--",
                      drawstyle="steps-post", label=r"$P_{temp}$ (cooler power)" if single else None)
-
-    temps = np.concatenate([r.temp_C for r in runs])
-    socs = 100.0 * np.concatenate([r.soc for r in runs])
-    _shade(ax_temp, limits.T_min_C, limits.T_max_C, temps, reach=5.0, label="allowed range")
-    _shade(ax_soc, 100.0 * limits.soc_min, 100.0 * limits.soc_max, socs, reach=10.0, label="allowed range")
-
-    ax_temp.set_ylabel("temperature (°C)")
-    ax_soc.set_ylabel("SOC (%)")
     ax_cool.set_ylabel("power (kW)")
     ax_cool.set_xlabel("time (s)")
     ax_cool.axhline(0.0, color="0.6", linewidth=0.6)
-    ax_temp.legend(loc="best", fontsize="small")
     ax_soc.legend(loc="best", fontsize="small")
-    if len(runs) == 1:
+    if single:
         ax_cool.legend(loc="best", fontsize="small")
     else:
         key = [
@@ -137,6 +125,21 @@ def plot_runs(
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _state_panels(ax_temp, ax_soc, runs: list, names: list, colors: list, styles: list) -> None:
+    """Temperature (°C) and SOC (%) of each run, their allowed ranges shaded, the temperature legend."""
+    for run, name, color, style in zip(runs, names, colors, styles):
+        ax_temp.plot(run.time_s, run.temp_C, color=color, linestyle=style, label=name)
+        ax_soc.plot(run.time_s, 100.0 * run.soc, color=color, linestyle=style, label=name)
+    limits = runs[0].preset.limits
+    temps = np.concatenate([r.temp_C for r in runs])
+    socs = 100.0 * np.concatenate([r.soc for r in runs])
+    _shade(ax_temp, limits.T_min_C, limits.T_max_C, temps, reach=5.0, label="allowed range")
+    _shade(ax_soc, 100.0 * limits.soc_min, 100.0 * limits.soc_max, socs, reach=10.0, label="allowed range")
+    ax_temp.set_ylabel("temperature (°C)")
+    ax_soc.set_ylabel("SOC (%)")
+    ax_temp.legend(loc="best", fontsize="small")
 
 
 def _shade(ax, low: float, high: float, data: np.ndarray, *, reach: float, label: str) -> None:
@@ -200,14 +203,11 @@ def plot_trajectories(
     colours = _per_run([f"C{i % 10}" for i in range(len(runs))] if colors is None else colors, runs, "colors")
     lines = _per_run(["-"] * len(runs) if styles is None else styles, runs, "styles")
     compare = any(base is not None for base in bases)
-    limits = runs[0].preset.limits
 
     fig = RunFigure(figsize=(9.0, 7.5 if compare else 6.0), layout="constrained")
     axes = fig.subplots(3 if compare else 2, 1, sharex=True)
-    ax_temp, ax_soc = axes[0], axes[1]
+    _state_panels(axes[0], axes[1], runs, names, colours, lines)
     for run, name, colour, line, base in zip(runs, names, colours, lines, bases):
-        ax_temp.plot(run.time_s, run.temp_C, color=colour, linestyle=line, label=name)
-        ax_soc.plot(run.time_s, 100.0 * run.soc, color=colour, linestyle=line, label=name)
         if base is not None:
             if base.time_s.shape != run.time_s.shape or not np.allclose(base.time_s, run.time_s):
                 raise ConfigError(
@@ -215,14 +215,6 @@ def plot_trajectories(
                     f"({run.time_s.size}); compare runs of the same cycle"
                 )
             axes[2].plot(run.time_s, 100.0 * (run.soc - base.soc), color=colour, linestyle=line, label=name)
-
-    temps = np.concatenate([r.temp_C for r in runs])
-    socs = 100.0 * np.concatenate([r.soc for r in runs])
-    _shade(ax_temp, limits.T_min_C, limits.T_max_C, temps, reach=5.0, label="allowed range")
-    _shade(ax_soc, 100.0 * limits.soc_min, 100.0 * limits.soc_max, socs, reach=10.0, label="allowed range")
-    ax_temp.set_ylabel("temperature (°C)")
-    ax_soc.set_ylabel("SOC (%)")
-    ax_temp.legend(loc="best", fontsize="small")
     if compare:
         axes[2].axhline(0.0, color="0.6", linewidth=0.6)
         axes[2].set_ylabel("SOC gain over baseline (pp)")
