@@ -89,13 +89,13 @@ class TwoLayerMPC:
             )
         if not isinstance(weights, CostWeights):
             raise ConfigError(f"weights must be a CostWeights, got {type(weights).__name__}")
-        if prox_kJ_per_kW2 is None and isinstance(solver, str):
+        check_solver(solver, solver_options)
+        if prox_kJ_per_kW2 is None:
             prox_kJ_per_kW2 = default_prox_kJ_per_kW2(solver)
         for name, value in (("ioch_gamma_kJ_per_K2", ioch_gamma_kJ_per_K2), ("prox_kJ_per_kW2", prox_kJ_per_kW2),
                             ("track_temp_per_K2", track_temp_per_K2), ("track_soc_per_pct2", track_soc_per_pct2)):
             if not (is_finite_real(value) and value >= 0):
                 raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-        check_solver(solver, solver_options)
         self.horizon_long_s = float(horizon_long_s)
         self.dt_long_s = float(dt_long_s)
         self.horizon_short_s = float(horizon_short_s)
