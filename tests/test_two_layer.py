@@ -205,6 +205,16 @@ def test_bad_settings_are_config_errors_naming_the_value(preset, kwargs, match):
         TwoLayerMPC(**kwargs).reset(preset, 1.0)
 
 
+def test_osqp_polishes_the_schedule_unless_told_not_to(preset):
+    """OSQP's scheduling layer polishes (the next solve, five steps later, starts from its dual), the
+    piloting layer keeps the backend default; an option the user passes wins in both."""
+    controller = _controller(preset, solver="osqp")
+    assert controller.scheduling.backend.options["polishing"] is True
+    assert controller.piloting.backend.options["polishing"] is False
+    controller = _controller(preset, solver="osqp", solver_options={"polishing": False})
+    assert controller.scheduling.backend.options["polishing"] is False
+
+
 def test_scheduling_step_must_be_a_whole_number_of_control_steps(preset):
     with pytest.raises(ConfigError, match="dt_long_s = 2.5 s must be a whole multiple of the control step 1.0 s"):
         TwoLayerMPC(180.0, 2.5, 15.0).reset(preset, 1.0)
@@ -272,7 +282,7 @@ def test_failed_piloting_applies_the_rest_of_its_last_plan(preset, udds_forecast
 def test_closed_loop_holds_the_limit_and_saves_against_rule_based(udds, cycle_name):
     """From 39 degC with IOCH and the traffic-flow preview (the paper's set-up), on short cycles
     where 3 kW of cooling is ample: the pack stays within 40 degC + 0.25 K (the preview misses
-    accelerations for up to a few seconds; 40.03 degC with Clarabel, 40.14-40.18 with OSQP's
+    accelerations for up to a few seconds; 40.03 degC with Clarabel, 40.12-40.14 with OSQP's
     larger proximal weight), both layers always solve, and the battery spends less energy than
     with the thermostat."""
     cycle = load_cycle("nycc") if cycle_name == "nycc" else DriveCycle("udds-300", udds.speed_mps[:301])

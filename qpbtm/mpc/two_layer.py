@@ -31,6 +31,13 @@ from .fallback import FallbackChain
 from .layer import LayerSpec, Plan, QPLayer, default_prox_kJ_per_kW2
 from .single_layer import check_solver, horizon_steps
 
+#: OSQP options of the scheduling layer under the user's own. Polishing
+#: makes its solution and dual exact, and the next solve, five steps later,
+#: starts from them: without it OSQP stalls on the degenerate schedules of
+#: a drive that needs no cooling (NYCC from 39 degC: 91 of 120 solves
+#: need the retry instead of 15, and the saving drops from 6.0 to 2.6 %).
+SCHEDULING_OSQP_OPTIONS: Mapping[str, Any] = {"polishing": True}
+
 
 class TwoLayerMPC:
     """Scheduling + piloting MPC, optionally with intelligent online constraint handling.
@@ -137,7 +144,10 @@ class TwoLayerMPC:
             track_temp_per_K2=self.track_temp_per_K2,
             track_soc_per_pct2=self.track_soc_per_pct2,
         )
-        self.scheduling = QPLayer("scheduling", scheduling, preset, "taylor", self.solver, self.solver_options)
+        scheduling_options = self.solver_options
+        if self.solver == "osqp":
+            scheduling_options = {**SCHEDULING_OSQP_OPTIONS, **self.solver_options}
+        self.scheduling = QPLayer("scheduling", scheduling, preset, "taylor", self.solver, scheduling_options)
         self.piloting = QPLayer("piloting", piloting, preset, "full", self.solver, self.solver_options)
         self.fallback = FallbackChain(preset)
         self._t_ul = preset.limits.T_max_C

@@ -89,12 +89,18 @@ class OsqpBackend:
     #: loose enough to leave Q_dot tens of watts outside its bounds on a
     #: few steps (UDDS, N = 180: 2), which the layer then rejects; 1e-5
     #: gives the same closed loops (within 0.02 %) in 1.4x the step time.
+    #: ``check_termination`` 10: warm-started solves converge after a median
+    #: of ~30 iterations, so OSQP's default check every 25 ran most of them
+    #: to 50. ``polishing`` off (OSQP's own default): at N = 180 it cost
+    #: 0.36 ms of a 2.5 ms step and failed on most steps; the scheduling
+    #: layer turns it on (:data:`qpbtm.mpc.two_layer.SCHEDULING_OSQP_OPTIONS`).
     DEFAULTS: Mapping[str, Any] = {
         "eps_abs": 1e-4,
         "eps_rel": 3e-5,
         "check_dualgap": False,
+        "check_termination": 10,
         "max_iter": 4000,
-        "polishing": True,
+        "polishing": False,
         "warm_starting": True,
         "adaptive_rho_interval": 25,  # by iterations, not by timing: reproducible runs
         "verbose": False,
