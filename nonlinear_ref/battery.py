@@ -32,7 +32,7 @@ def current_A(power_W, uoc_V, r_ohm):
     """
     p = np.asarray(power_W, dtype=float)
     disc = np.asarray(uoc_V, dtype=float) ** 2 - 4.0 * np.asarray(r_ohm, dtype=float) * p
-    if np.any(disc < 0):
+    if (disc < 0).any():
         k = np.unravel_index(int(np.argmin(disc)), disc.shape) if disc.ndim else ()
         raise PowerLimitError(
             f"battery power {float(np.broadcast_to(p, disc.shape)[k]):.1f} W exceeds what the pack can deliver "

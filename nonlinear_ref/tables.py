@@ -97,10 +97,10 @@ class SocTempTable:
         s_axis, t_axis = self.soc, self.temp_C
         i = min(max(bisect_right(s_axis, soc) - 1, 0), s_axis.size - 2)
         j = min(max(bisect_right(t_axis, temp_C) - 1, 0), t_axis.size - 2)
-        base, along_soc, along_t, twist, h_s, h_t = self._cells
-        k = i * h_t.size + j
+        base, along_soc, along_t, twist, inv_hs, inv_ht = self._cells
+        k = i * inv_ht.size + j
         cell = (float(s_axis[i]), float(s_axis[i + 1]), float(t_axis[j]), float(t_axis[j + 1]),
-                1.0 / float(h_s[i]), 1.0 / float(h_t[j]),
+                float(inv_hs[i]), float(inv_ht[j]),
                 float(base[k]), float(along_soc[k]), float(along_t[k]), float(twist[k]))
         self._last_cell[0] = cell
         return cell
@@ -111,12 +111,13 @@ class SocTempTable:
 
     @cached_property
     def _cells(self):
-        """Per cell (flattened, SOC-major): value at its low corner, slopes and twist per unit weight."""
+        """Per cell (flattened, SOC-major): value at its low corner, slopes and twist per unit weight;
+        per axis interval: the inverse step."""
         v = self.values
         v00, v01, v10, v11 = v[:-1, :-1], v[:-1, 1:], v[1:, :-1], v[1:, 1:]
         along_soc, along_t = v10 - v00, v01 - v00
         return (v00.ravel(), along_soc.ravel(), along_t.ravel(), (v11 - v10 - along_t).ravel(),
-                np.diff(self.soc), np.diff(self.temp_C))
+                1.0 / np.diff(self.soc), 1.0 / np.diff(self.temp_C))
 
     def evaluate(self, soc, temp_C):
         """Value and partial derivatives at ``(soc, temp_C)``.
@@ -131,25 +132,25 @@ class SocTempTable:
         s, t = np.asarray(soc, dtype=float), np.asarray(temp_C, dtype=float)
         if s.shape != t.shape:
             s, t = np.broadcast_arrays(s, t)
-        base, along_soc, along_t, twist, h_s, h_t = self._cells
-        i, ws, ds_in = _locate(self.soc, h_s, s)
-        j, wt, dt_in = _locate(self.temp_C, h_t, t)
-        cell = i * h_t.size + j
+        base, along_soc, along_t, twist, inv_hs, inv_ht = self._cells
+        s_axis, t_axis = self.soc, self.temp_C
+        sc = np.minimum(np.maximum(s, s_axis[0]), s_axis[-1])
+        tc = np.minimum(np.maximum(t, t_axis[0]), t_axis[-1])
+        # against the interior breakpoints the index is the cell itself (the right one on a breakpoint)
+        i = np.searchsorted(s_axis[1:-1], sc, side="right")
+        j = np.searchsorted(t_axis[1:-1], tc, side="right")
+        cell = i * inv_ht.size + j
         c_s, c_t, c_st = along_soc[cell], along_t[cell], twist[cell]
-        value = base[cell] + ws * c_s + wt * (c_t + ws * c_st)
-        d_soc = ds_in * (c_s + wt * c_st) / h_s[i]
-        d_t = dt_in * (c_t + ws * c_st) / h_t[j]
+        inv_s, inv_t = inv_hs[i], inv_ht[j]
+        ws = (sc - s_axis[i]) * inv_s
+        wt = (tc - t_axis[j]) * inv_t
+        slope_t = c_t + ws * c_st
+        value = base[cell] + ws * c_s + wt * slope_t
+        d_soc = (sc == s) * (c_s + wt * c_st) * inv_s  # zero where the axis is clamped
+        d_t = (tc == t) * slope_t * inv_t
         if value.ndim == 0:
             return float(value), float(d_soc), float(d_t)
         return value, d_soc, d_t
-
-
-def _locate(axis: np.ndarray, steps: np.ndarray, x: np.ndarray):
-    """Cell index, weight in the cell, and whether ``x`` lies inside the axis (``steps = diff(axis)``)."""
-    inside = (x >= axis[0]) & (x <= axis[-1])
-    xc = np.minimum(np.maximum(x, axis[0]), axis[-1])
-    idx = np.minimum(np.searchsorted(axis, xc, side="right") - 1, steps.size - 1)
-    return idx, (xc - axis[idx]) / steps[idx], inside
 
 
 def load_table(filename: str, unit: str, scale: float = 1.0) -> SocTempTable:
