@@ -55,7 +55,8 @@ class TwoLayerMPC:
     solver : str
         QP backend of both layers.
     solver_options : mapping, optional
-        Backend options.
+        Backend options of both layers; with ``solver="osqp"`` the scheduling
+        layer adds :data:`SCHEDULING_OSQP_OPTIONS` beneath them.
     weights : CostWeights
         Soft-limit and input-rate weights of the scheduling layer.
     prox_kJ_per_kW2 : float, optional
