@@ -34,8 +34,8 @@ from .single_layer import check_solver, horizon_steps
 #: OSQP options of the scheduling layer under the user's own. Polishing
 #: makes its solution and dual exact, and the next solve, five steps later,
 #: starts from them: without it OSQP stalls on the degenerate schedules of
-#: a drive that needs no cooling (NYCC from 39 degC: 91 of 120 solves
-#: need the retry instead of 15, and the saving drops from 6.0 to 2.6 %).
+#: a drive that needs no cooling (NYCC from 39 degC: 99 of 120 solves
+#: need the retry instead of 16, and the saving drops from 6.0 to 2.7 %).
 SCHEDULING_OSQP_OPTIONS: Mapping[str, Any] = {"polishing": True}
 
 
