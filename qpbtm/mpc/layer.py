@@ -320,7 +320,7 @@ class HorizonQP:
     def unpack(self, x: np.ndarray, temp0_C: float, soc0: float):
         """``(q_dot_W, temp_C, soc, ioch_slack_K)`` of a QP solution (states include step 0)."""
         cool = self.preset.cooling
-        q_dot = np.clip(x[self._block("u")] * KW, cool.q_dot_min_W, cool.q_dot_max_W)
+        q_dot = np.minimum(np.maximum(x[self._block("u")] * KW, cool.q_dot_min_W), cool.q_dot_max_W)
         temp = np.concatenate([[temp0_C], temp0_C + x[self._block("X")] / self.kJ_per_K])
         soc = np.concatenate([[soc0], soc0 + x[self._block("S")] / self.kJ_per_soc])
         eps = x[self._block("e")] / self.kJ_per_K if self.spec.ioch else None
@@ -440,7 +440,7 @@ class QPLayer:
                 break
             solution = self.qp.unpack(result.x, temp0_C, soc0)
             q_new, temp_new, soc_new, _ = solution
-            step_W = float(np.max(np.abs(q_new - point[2])))
+            step_W = float(np.abs(q_new - point[2]).max())
             point = (temp_new[:n], soc_new[:n], q_new)
             x_warm, y_warm = result.x, result.y
             if done > 1 and step_W < sqp_tol_W:
@@ -506,14 +506,15 @@ class QPLayer:
         x, y = result.x, result.y
         if x is None or np.shape(x) != (self.qp.n_var,):
             return f"the solution has shape {np.shape(x)}, expected ({self.qp.n_var},)"
-        if not np.all(np.isfinite(x)):
+        x = np.asarray(x)
+        if not np.isfinite(x).all():
             return "the solution is not finite"
-        if y is not None and (np.shape(y) != (self.qp.n_row,) or not np.all(np.isfinite(y))):
+        if y is not None and (np.shape(y) != (self.qp.n_row,) or not np.isfinite(y).all()):
             return f"the dual has shape {np.shape(y)} or is not finite, expected ({self.qp.n_row},) finite values"
         cool = self.preset.cooling
         tol_kW = BOUND_TOL * (cool.q_dot_max_W - cool.q_dot_min_W) / KW
-        u = np.asarray(x)[self.qp._block("u")]
-        if np.any(u < cool.q_dot_min_W / KW - tol_kW) or np.any(u > cool.q_dot_max_W / KW + tol_kW):
+        u = x[self.qp._block("u")]
+        if u.min() < cool.q_dot_min_W / KW - tol_kW or u.max() > cool.q_dot_max_W / KW + tol_kW:
             return (
                 f"Q_dot {KW * u.min():.0f}..{KW * u.max():.0f} W lies outside "
                 f"[{cool.q_dot_min_W}, {cool.q_dot_max_W}] W"
