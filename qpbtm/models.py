@@ -101,10 +101,8 @@ class TaylorModel:
         s = np.asarray(soc, dtype=float)
         q = np.asarray(q_dot_W, dtype=float)
         blocks = _blocks(p_blocks_W, temp.size)
-        width = blocks.shape[1]
-        mean_trac = blocks.sum(axis=1) / width
-        mean_p = mean_trac + a_c * q
-        mean_p2 = (blocks * blocks).sum(axis=1) / width + 2.0 * a_c * q * mean_trac + (a_c * q) ** 2
+        mean_p = blocks.mean(axis=1) + a_c * q
+        mean_p2 = np.mean(blocks * blocks, axis=1) + 2.0 * a_c * q * blocks.mean(axis=1) + (a_c * q) ** 2
         u, u_s, u_t = bat.ocv_pack.evaluate(s, temp)
         r, r_s, r_t = bat.r_pack.evaluate(s, temp)
         u2 = u * u
