@@ -53,6 +53,15 @@ def max_discharge_power_W(uoc_V: float, r_ohm: float, voltage_min_V: float) -> f
     return uoc_V * uoc_V / (4.0 * r_ohm)
 
 
+def max_discharge_power_array_W(uoc_V, r_ohm, voltage_min_V: float) -> np.ndarray:
+    """:func:`max_discharge_power_W` element-wise on arrays of ``U_oc`` and ``R``."""
+    return np.where(
+        voltage_min_V >= 0.5 * uoc_V,
+        voltage_min_V * (uoc_V - voltage_min_V) / r_ohm,
+        uoc_V * uoc_V / (4.0 * r_ohm),
+    )
+
+
 class Operating(NamedTuple):
     """Algebraic variables of the model at one instant."""
 

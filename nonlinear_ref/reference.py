@@ -41,7 +41,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.optimize import minimize
 
-from .battery import max_discharge_power_W, operating_point, rates_jacobian
+from .battery import max_discharge_power_array_W, max_discharge_power_W, operating_point, rates_jacobian
 from .errors import ConfigError, PowerLimitError, SolverError
 from .params import Preset
 from .plant import BatteryPlant
@@ -169,15 +169,6 @@ class _EulerModel:
         return self._sens
 
 
-def _pack_limit_W(uoc_V, r_ohm, voltage_min_V: float):
-    """:func:`nonlinear_ref.battery.max_discharge_power_W` on arrays."""
-    return np.where(
-        voltage_min_V >= 0.5 * uoc_V,
-        voltage_min_V * (uoc_V - voltage_min_V) / r_ohm,
-        uoc_V * uoc_V / (4.0 * r_ohm),
-    )
-
-
 def deliverable_preview_W(preset: Preset, temp_lo_C, temp_hi_C, soc, p_trac_W) -> tuple[np.ndarray, int]:
     """Clip a traction preview to what the motor and the pack can deliver.
 
@@ -196,7 +187,7 @@ def deliverable_preview_W(preset: Preset, temp_lo_C, temp_hi_C, soc, p_trac_W) -
     p_temp_max_W = preset.cooling.a_c * preset.cooling.q_dot_min_W
     limit = np.full(p.size, motor_limit_battery_W(preset.vehicle))
     for temps in (temp_lo_C, temp_hi_C):
-        pack = _pack_limit_W(bat.ocv_pack(soc, temps), bat.r_pack(soc, temps), bat.voltage_min_V)
+        pack = max_discharge_power_array_W(bat.ocv_pack(soc, temps), bat.r_pack(soc, temps), bat.voltage_min_V)
         limit = np.minimum(limit, pack - p_temp_max_W)
     clipped = p > limit
     return np.where(clipped, limit, p), int(np.count_nonzero(clipped))
@@ -611,7 +602,7 @@ class VectorPlant:
 
     def pack_limit_W(self, temp_C, soc):
         """Largest terminal power (voltage floor), W."""
-        return _pack_limit_W(self._ocv(soc, temp_C), self._r(soc, temp_C), self._v_min)
+        return max_discharge_power_array_W(self._ocv(soc, temp_C), self._r(soc, temp_C), self._v_min)
 
     def step(self, temp_C, soc, p_trac_demand_W, q_dot_W, dt_s: float, substeps_per_s: int):
         """States ``(T, SOC)`` at the end of the interval.
@@ -629,7 +620,7 @@ class VectorPlant:
         def rates(t, s):
             uoc = self._ocv(s, t)
             r = self._r(s, t)
-            limit = _pack_limit_W(uoc, r, v_min)
+            limit = max_discharge_power_array_W(uoc, r, v_min)
             if np.any(p_temp > limit):
                 raise PowerLimitError(f"cooling power {float(np.max(p_temp)):.1f} W exceeds what the pack can deliver")
             power = np.minimum(p_dem, limit - p_temp) + p_temp

@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nonlinear_ref.battery import rates_jacobian
+from nonlinear_ref.battery import max_discharge_power_array_W, rates_jacobian
 from nonlinear_ref.errors import ConfigError
 from nonlinear_ref.params import Preset
 
@@ -70,9 +70,7 @@ class FullModel:
         p = _blocks(p_blocks_W, temp.size).mean(axis=1)
         tables = bat.ocv_pack.evaluate(s, temp), bat.r_pack.evaluate(s, temp)
         uoc, r = tables[0][0], tables[1][0]
-        v_min = bat.voltage_min_V
-        p_max = np.where(v_min >= 0.5 * uoc, v_min * (uoc - v_min) / r, uoc * uoc / (4.0 * r))
-        p = np.minimum(p, 0.999 * p_max - a_c * q)
+        p = np.minimum(p, 0.999 * max_discharge_power_array_W(uoc, r, bat.voltage_min_V) - a_c * q)
         rj = rates_jacobian(bat, a_c, temp, s, p, q, tables)
         dt = self.dt_s
         return Linearization(
