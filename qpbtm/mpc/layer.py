@@ -68,6 +68,9 @@ def default_prox_kJ_per_kW2(solver: str) -> float:
 #: fraction of the range (30 W for the 3 kW cooler) is a failed solve; the
 #: inputs of an accepted one are clipped to the range.
 BOUND_TOL = 0.01
+#: Inputs this close (W) to an actuator bound are put on it: interior-point
+#: solvers stop just inside an active bound, and full cooling should be full.
+SNAP_W = 1e-3
 
 
 @dataclass(frozen=True)
@@ -288,6 +291,7 @@ class HorizonQP:
         ageing_beyond_s: float = 0.0,
         ageing_drive_A=None,
         backoff_K: np.ndarray | None = None,
+        q_dot_max_W: np.ndarray | None = None,
     ) -> SparseQP:
         """Fill the QP for the current state, linearization and references.
 
@@ -299,7 +303,8 @@ class HorizonQP:
         ``ageing_drive_A`` measured drive currents, for the ageing term
         (:mod:`qpbtm.mpc.ageing_terms`); ``backoff_K`` lowers the upper
         temperature limit of steps 1..N (economic layers, see
-        :mod:`qpbtm.mpc.backoff`).
+        :mod:`qpbtm.mpc.backoff`); ``q_dot_max_W`` (N values) lowers the
+        upper bound of the inputs below the actuator's.
         """
         spec = self.spec
         kx, ks = self.kJ_per_K, self.kJ_per_soc
@@ -323,6 +328,8 @@ class HorizonQP:
         rhs_s = ks * (c_s + a_st * temp0_C + a_ss * soc0 - soc0)
         l[self._rows("dX")] = u[self._rows("dX")] = rhs_x
         l[self._rows("dS")] = u[self._rows("dS")] = rhs_s
+        q_top_W = self.preset.cooling.q_dot_max_W
+        u[self._rows("u")] = (q_top_W if q_dot_max_W is None else np.minimum(q_dot_max_W, q_top_W)) / KW
         q = self.qp.q
         q[:] = 0.0
         q[self._block("u")] = -2.0 * spec.prox_kJ_per_kW2 * q_bar / KW
@@ -359,6 +366,8 @@ class HorizonQP:
         """``(q_dot_W, temp_C, soc, ioch_slack_K)`` of a QP solution (states include step 0)."""
         cool = self.preset.cooling
         q_dot = np.minimum(np.maximum(x[self._block("u")] * KW, cool.q_dot_min_W), cool.q_dot_max_W)
+        q_dot[q_dot < cool.q_dot_min_W + SNAP_W] = cool.q_dot_min_W
+        q_dot[q_dot > cool.q_dot_max_W - SNAP_W] = cool.q_dot_max_W
         temp = np.concatenate([[temp0_C], temp0_C + x[self._block("X")] / self.kJ_per_K])
         soc = np.concatenate([[soc0], soc0 + x[self._block("S")] / self.kJ_per_soc])
         eps = x[self._block("e")] / self.kJ_per_K if self.spec.ioch else None
@@ -447,6 +456,7 @@ class QPLayer:
         ageing_drive_A=None,
         spread_blocks_W2: np.ndarray | None = None,
         backoff_K: np.ndarray | None = None,
+        q_dot_max_W: np.ndarray | None = None,
     ) -> tuple[Plan | None, dict]:
         """Plan from the measured state; returns ``(plan or None, record fields)``.
 
@@ -454,7 +464,8 @@ class QPLayer:
         until the inputs move by less than ``sqp_tol_W`` in every step.
         ``spread_blocks_W2`` (the preview's spread, shaped as ``p_blocks_W``)
         makes the model plan for the expected heat; ``backoff_K`` (N values)
-        tightens the upper temperature limit of an economic layer.
+        tightens the upper temperature limit of an economic layer;
+        ``q_dot_max_W`` (N values) caps the inputs below the actuator's bound.
         """
         tic = time.perf_counter()
         n = self.spec.n_steps
@@ -476,7 +487,9 @@ class QPLayer:
         for done in range(1, sqp_iters + 1):
             lin = self.model.linearize(point[0], point[1], point[2], p_blocks_W, spread_blocks_W2)
             ageing = (p_blocks_W, ageing_beyond_s, ageing_drive_A)
-            qp = self.qp.update(temp0_C, soc0, lin, point, q_prev_W, reference, violation_K, *ageing, backoff_K)
+            qp = self.qp.update(
+                temp0_C, soc0, lin, point, q_prev_W, reference, violation_K, *ageing, backoff_K, q_dot_max_W
+            )
             result = self._call(self.backend.solve, qp, x_warm, y_warm)
             if not result.ok:
                 failed_status = failed_status or result.status
