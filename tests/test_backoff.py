@@ -1,4 +1,4 @@
-"""The back-off of the upper temperature limit learned from the closed loop's own errors."""
+"""The back-offs of the upper temperature limit learned from the closed loop."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qpbtm import ConfigError
-from qpbtm.mpc.backoff import BackoffOptions, LearnedBackoff
+from qpbtm.mpc.backoff import BackoffOptions, BurstReserve, LearnedBackoff
 
 
 def _fed(options, errors_K, n_steps=4, dt_s=5.0):
@@ -51,8 +51,55 @@ def test_over_predicting_layer_and_too_few_samples_give_no_margin():
         ({"max_K": -1.0}, "max_K"),
         ({"min_samples": 10, "window": 5}, "min_samples"),
         ({"window": 2.5}, "window"),
+        ({"burst_window_s": -1}, "burst_window_s"),
+        ({"burst_prior_K": float("nan")}, "burst_prior_K"),
+        ({"burst_prior_s": -5.0}, "burst_prior_s"),
     ],
 )
 def test_bad_options_raise_config_error(options, bad):
     with pytest.raises(ConfigError, match=bad):
         BackoffOptions(**options)
+
+
+def _reserve_after(preset, temps_C, q_dots_W, **options):
+    """A burst reserve that measured ``temps_C`` (1 s apart) under the inputs ``q_dots_W`` applied before each."""
+    reserve = BurstReserve(preset, 1.0, BackoffOptions(**options))
+    for temp_C, q_dot_W in zip(temps_C, q_dots_W, strict=True):
+        reserve.observe(temp_C, q_dot_W)
+    return reserve
+
+
+def test_reserve_is_the_worst_rise_under_full_cooling(preset):
+    """Under full cooling every measured rise counts as it is: the reserve is the largest climb."""
+    full = preset.cooling.q_dot_min_W
+    temps = [35.0, 35.5, 36.5, 36.2, 36.4, 37.0, 36.0]  # climbs 1.5 K, dips 0.3, climbs 0.8 K
+    reserve = _reserve_after(preset, temps, [full] * len(temps), burst_prior_K=0.0)
+    assert reserve.reserve_K() == pytest.approx(1.5 - 0.3 + 0.8, abs=1e-12)
+
+
+def test_reserve_subtracts_the_cooling_left_unused(preset):
+    """Rising 0.5 K/s with the cooler off, the pack would have risen 0.5 - |Q_dot_min| / (m C_th) per second
+    under full cooling; a pack held still with the cooler off would have cooled, so it shows no burst."""
+    per_s_K = -preset.cooling.q_dot_min_W / preset.battery.thermal_capacity_J_per_K
+    rising = _reserve_after(preset, [35.0, 35.5, 36.0, 36.5, 37.0], [0.0] * 5, burst_prior_K=0.0)
+    assert rising.reserve_K() == pytest.approx(4 * (0.5 - per_s_K), abs=1e-12)
+    assert _reserve_after(preset, [35.0] * 11, [0.0] * 11, burst_prior_K=0.0).reserve_K() == 0.0
+
+
+def test_reserve_forgets_bursts_older_than_its_window(preset):
+    full = preset.cooling.q_dot_min_W
+    temps = [35.0, 37.0] + [37.0 - 0.01 * i for i in range(1, 30)]
+    recent = _reserve_after(preset, temps, [full] * len(temps), burst_prior_K=0.0, burst_window_s=10)
+    assert recent.reserve_K() == 0.0
+    whole = _reserve_after(preset, temps, [full] * len(temps), burst_prior_K=0.0, burst_window_s=100)
+    assert whole.reserve_K() == pytest.approx(2.0, abs=1e-12)
+
+
+def test_reserve_prior_fades_over_its_seconds(preset):
+    full = preset.cooling.q_dot_min_W
+    fresh = BurstReserve(preset, 1.0, BackoffOptions(burst_prior_K=2.0, burst_prior_s=120.0))
+    assert fresh.reserve_K() == 2.0
+    still = [36.0] * 61  # 60 intervals of no rise under full cooling: no burst seen
+    assert _reserve_after(preset, still, [full] * 61, burst_prior_s=120.0).reserve_K() == pytest.approx(1.0)
+    assert _reserve_after(preset, [36.0] * 200, [full] * 200).reserve_K() == 0.0
+    assert _reserve_after(preset, [36.0] * 5, [full] * 5, burst_window_s=0).reserve_K() == 0.0

@@ -83,6 +83,46 @@ def test_piloting_layer_tracks_the_references_it_is_given(preset, udds_forecasts
         np.testing.assert_array_equal(ref_soc, expected_soc)
 
 
+def test_hedged_piloting_never_cools_less_than_the_schedule_plans(udds):
+    """With IOCH the piloting input of every second is at most the schedule's input for that second
+    (more cooling allowed, less not); without the floor it stops the cooler where T* rises."""
+
+    class Recording(TwoLayerMPC):
+        def step(self, k, temp_C, soc, forecast):
+            decision = super().step(k, temp_C, soc, forecast)
+            planned.append(self._planned_inputs_W(float(k), *self.schedule)[0])
+            applied.append(decision.q_dot_W)
+            return decision
+
+    cycle = DriveCycle("udds-300", udds.speed_mps[:301])
+    for floor in (True, False):
+        planned, applied = [], []
+        simulate(cycle, Recording(ioch=True, cool_as_planned=floor), t0_C=39.0, forecast="traffic-flow")
+        above_W = np.array(applied) - np.array(planned)
+        if floor:
+            assert above_W.max() <= 1e-3, above_W.max()
+        else:
+            assert above_W.max() > 100.0
+
+
+@pytest.mark.parametrize(("preview", "least_K"), [("traffic-flow", 2.0), ("exact", 0.0)])
+def test_burst_reserve_lowers_the_limit_only_under_an_uncertain_preview(
+    preset, udds_forecasts, monkeypatch, preview, least_K
+):
+    """Before any driving the reserve is its 2 K prior; the exact preview foresees every burst and gets none."""
+    controller = _controller(preset, ioch=True)
+    seen = []
+    solve = controller.scheduling.solve
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["backoff_K"])
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(controller.scheduling, "solve", spy)
+    controller.step(0, 38.0, 0.8, udds_forecasts[preview])
+    np.testing.assert_array_equal(seen[0], np.full(36, least_K))
+
+
 # -- timing of the layers -----------------------------------------------------------
 
 
@@ -167,7 +207,8 @@ def test_ioch_slack_is_zero_when_the_plant_is_within_the_limit(preset, udds_fore
         controller.step(120, temp_C, 0.8, udds_forecasts["traffic-flow"])
         eps_K = controller.schedule[1].ioch_slack_K
         assert eps_K.shape == (36,)
-        assert np.max(np.abs(eps_K)) <= 1e-5, (temp_C, eps_K.max())  # interior-point accuracy
+        # interior-point accuracy (the burst reserve's prior tightens the limit at the start)
+        assert np.max(np.abs(eps_K)) <= 1e-4, (temp_C, eps_K.max())
 
 
 @pytest.mark.parametrize(("k", "temp_C"), [(0, 40.3), (200, 40.3), (600, 40.05), (600, 41.0)])
@@ -202,6 +243,7 @@ def test_without_ioch_the_schedule_has_no_slack(preset, udds_forecasts):
         ({"dt_long_s": 0.0}, "dt_long_s must be a positive number"),
         ({"ioch": 1}, "ioch must be True or False"),
         ({"ioch_gamma_kJ_per_K2": -1.0}, "ioch_gamma_kJ_per_K2"),
+        ({"cool_as_planned": "yes"}, "cool_as_planned must be True or False"),
     ],
 )
 def test_bad_settings_are_config_errors_naming_the_value(preset, kwargs, match):
@@ -300,10 +342,10 @@ def test_closed_loop_holds_the_limit_and_saves_against_rule_based(udds, cycle_na
     accelerations for up to a few seconds; 40.03 degC with Clarabel, 40.12-40.14 with OSQP's
     larger proximal weight), both layers always solve, and the battery spends less energy than
     with the thermostat. Planning for the preview alone (the paper) saves over 1 % of the SOC
-    drop; the default, hedged against forecast error (expected heat, back-off), cools more
-    (on the first 300 s of UDDS 0.58 % against 1.3 %)."""
+    drop; the default, hedged against forecast error (expected heat, back-offs, the piloting
+    layer cooling at least as planned), cools more (on the first 300 s of UDDS 0.53 % against 2.6 %)."""
     cycle = load_cycle("nycc") if cycle_name == "nycc" else DriveCycle("udds-300", udds.speed_mps[:301])
-    options = {} if hedged else {"expected_heat": False, "backoff": None}
+    options = {} if hedged else {"expected_heat": False, "backoff": None, "cool_as_planned": False}
     run = simulate(cycle, TwoLayerMPC(ioch=True, **options), t0_C=39.0, forecast="traffic-flow").summary()
     baseline = simulate(cycle, RuleBased(), t0_C=39.0).summary()
     assert run["T_max_C"] <= 40.25

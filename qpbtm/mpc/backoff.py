@@ -1,4 +1,4 @@
-"""A back-off of the upper temperature limit learned from the controller's own errors.
+"""Back-offs of the upper temperature limit learned from the closed loop.
 
 The scheduling layer plans ``T_1 .. T_N`` at its steps of ``T_l`` seconds.
 When the time of step ``j`` of an earlier plan comes, the realised
@@ -16,6 +16,22 @@ takes the shorter look-aheads' through the running maximum); before the
 first sample the margin is zero, the paper's controller. The limit stays
 soft and IOCH (Eqs. 18-20) still recovers from a violation; only the
 constant bounds of the QP change, so every layer stays a convex QP.
+
+A forecast that smooths the speed misses *where* the heat comes, not only
+how much: the cooler removes at most ``|Q_dot_min|`` (3 kW), so the heat of
+a hard acceleration above that raises the temperature even under full
+cooling, and a plan riding at the limit overheats. :class:`BurstReserve`
+keeps headroom for such a burst: from the measured temperatures and the
+applied inputs it rebuilds, for every past control interval, the rise the
+pack would have had under full cooling,
+
+``r_k = (T_k+1 - T_k) - (Q_dot_k - Q_dot_min) T_s / (m C_th)``,
+
+and its reserve is the largest sum of consecutive ``r_k`` over the last
+``burst_window_s`` seconds (the worst recent burst: a maximum-subarray sum,
+zero where full cooling always kept up). Before that much driving has been
+seen, a prior of ``burst_prior_K`` kelvin, fading linearly to zero over
+``burst_prior_s`` seconds, stands in for the bursts not yet seen.
 """
 
 from __future__ import annotations
@@ -26,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from nonlinear_ref.errors import ConfigError
-from nonlinear_ref.params import is_finite_real
+from nonlinear_ref.params import Preset, is_finite_real
 
 
 @dataclass(frozen=True)
@@ -45,6 +61,12 @@ class BackoffOptions:
         Largest back-off in kelvin.
     min_samples : int
         Samples a look-ahead needs before its own quantile counts.
+    burst_window_s : int
+        Past driving (s) over which :class:`BurstReserve` looks for the worst
+        burst; 0 turns the reserve off.
+    burst_prior_K, burst_prior_s : float
+        The reserve's prior: at least ``burst_prior_K`` at the start, fading
+        linearly to zero over ``burst_prior_s`` seconds of driving.
 
     Notes
     -----
@@ -55,24 +77,38 @@ class BackoffOptions:
     back-off to 12 with (0.97, 120, 5 K) and with (0.9, 240, 5 K); with the
     piloting T* capped at T_UL, 11 with (0.9, 120, 3 K) as with (0.97, 120,
     5 K), which cost more saving (NYCC from 39 degC: 5.34 % against 5.56 %).
+
+    The burst reserve was chosen on the same 40 runs (with the piloting
+    layer cooling at least as planned, see :class:`qpbtm.mpc.two_layer.TwoLayerMPC`):
+    a 300 s window, the physical choice of the last five minutes, cut the
+    failing runs from 6 to 4 (UDDS and NYCC savings unchanged); the four
+    left were bursts within 30 s of a start at 39 degC, before any history.
+    A prior of 2 K over 120 s brought the pack to the thermostat's peak there
+    (1 K: not on one trip) and cost 0.3 points of NYCC's saving from
+    39 degC (5.85 % to 5.56 %); 3 K over 300 s cost 1.4 points.
     """
 
     quantile: float = 0.9
     window: int = 120
     max_K: float = 3.0
     min_samples: int = 5
+    burst_window_s: int = 300
+    burst_prior_K: float = 2.0
+    burst_prior_s: float = 120.0
 
     def __post_init__(self) -> None:
         if not (is_finite_real(self.quantile) and 0.0 <= self.quantile <= 1.0):
             raise ConfigError(f"quantile must be a number in [0, 1], got {self.quantile!r}")
-        for name in ("window", "min_samples"):
+        for name, least in (("window", 1), ("min_samples", 1), ("burst_window_s", 0)):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < least:
+                raise ConfigError(f"{name} must be an integer >= {least}, got {value!r}")
         if self.min_samples > self.window:
             raise ConfigError(f"min_samples = {self.min_samples} must not exceed window = {self.window}")
-        if not (is_finite_real(self.max_K) and self.max_K >= 0):
-            raise ConfigError(f"max_K must be a finite number of kelvin >= 0, got {self.max_K!r}")
+        for name in ("max_K", "burst_prior_K", "burst_prior_s"):
+            value = getattr(self, name)
+            if not (is_finite_real(value) and value >= 0):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
 class LearnedBackoff:
@@ -130,3 +166,45 @@ class LearnedBackoff:
         if ready.any():
             own[ready] = np.nanquantile(self._errors_K[ready], opts.quantile, axis=1)
         return np.minimum(np.maximum.accumulate(np.maximum(own, 0.0)), opts.max_K)
+
+
+class BurstReserve:
+    """Headroom for the worst recent heat burst that full cooling cannot absorb.
+
+    Parameters
+    ----------
+    preset : Preset
+        The pack's thermal mass and the cooler's range.
+    dt_s : float
+        The control step T_s in seconds.
+    options : BackoffOptions
+        ``burst_window_s``, ``burst_prior_K`` and ``burst_prior_s``.
+    """
+
+    def __init__(self, preset: Preset, dt_s: float, options: BackoffOptions) -> None:
+        self.options = options
+        self.dt_s = float(dt_s)
+        self._full_cooling_W = preset.cooling.q_dot_min_W
+        self._K_per_J = 1.0 / preset.battery.thermal_capacity_J_per_K
+        self._rises_K: deque[float] = deque(maxlen=max(1, round(options.burst_window_s / self.dt_s)))
+        self._seen_s = 0.0
+        self._temp_prev_C: float | None = None
+
+    def observe(self, temp_C: float, q_dot_prev_W: float) -> None:
+        """Score the interval that ended at the measured ``temp_C``, its input ``q_dot_prev_W``."""
+        if self._temp_prev_C is not None:
+            unused_J = (q_dot_prev_W - self._full_cooling_W) * self.dt_s
+            self._rises_K.append(temp_C - self._temp_prev_C - unused_J * self._K_per_J)
+            self._seen_s += self.dt_s
+        self._temp_prev_C = float(temp_C)
+
+    def reserve_K(self) -> float:
+        """The reserve in kelvin: the worst recent burst, or the fading prior if larger."""
+        opts = self.options
+        if opts.burst_window_s == 0:
+            return 0.0
+        prior = opts.burst_prior_K * max(0.0, 1.0 - self._seen_s / opts.burst_prior_s) if opts.burst_prior_s else 0.0
+        if not self._rises_K:
+            return prior
+        climb = np.concatenate([[0.0], np.cumsum(self._rises_K)])
+        return max(prior, float(np.max(climb - np.minimum.accumulate(climb))))

@@ -19,8 +19,13 @@ piloting layer moves along the same schedule.
 
 Against forecast error (see :mod:`qpbtm.forecast` and :mod:`qpbtm.mpc.backoff`),
 with IOCH, both layers plan for the expected heat of the preview and its
-spread, and the scheduling layer tightens its upper temperature limit by a
-back-off learned from its own past errors.
+spread; the scheduling layer tightens its upper temperature limit by a
+back-off learned from its own past errors and, while the preview is
+uncertain, by a reserve for the worst recent heat burst; and the piloting
+layer cools at least as much as the schedule plans. (Tracking T* alone, the
+piloting layer stops cooling where the schedule expects heat that its own,
+short and exact, preview does not yet show: T* rises, and the pack is warm
+when the burst comes.)
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ from ..controllers import Decision, SolveRecord, checked_keywords
 from ..forecast import Forecast, preview_spread_W2
 from ..qp.backends import DEFAULT_SOLVER
 from .ageing_terms import MeasuredCurrents, beyond_horizon_s, controller_prices, layer_ageing
-from .backoff import BackoffOptions, LearnedBackoff
+from .backoff import BackoffOptions, BurstReserve, LearnedBackoff
 from .fallback import FallbackChain
 from .layer import LayerSpec, Plan, QPLayer, default_prox_kJ_per_kW2
 from .single_layer import check_solver, horizon_steps
@@ -102,8 +107,13 @@ class TwoLayerMPC:
     backoff : BackoffOptions or None
         With ``ioch``, lower the scheduling layer's upper temperature limit
         by the learned back-off of :mod:`qpbtm.mpc.backoff` (a tightening
-        learned from past errors beside IOCH's from the present violation);
-        None keeps the paper's limit.
+        learned from past errors beside IOCH's from the present violation)
+        and, while the preview has a spread, by the burst reserve
+        (:class:`qpbtm.mpc.backoff.BurstReserve`); None keeps the paper's limit.
+    cool_as_planned : bool, optional
+        Bound each piloting input by the schedule's input of the same second,
+        so that the piloting layer may cool more than planned, never less. By
+        default as ``ioch``, with the other hedges.
     """
 
     name = "two-layer"
@@ -129,6 +139,7 @@ class TwoLayerMPC:
         expected_heat: bool | None = None,
         spread_scale: float = 2.0,
         backoff: BackoffOptions | None = BackoffOptions(),
+        cool_as_planned: bool | None = None,
     ) -> None:
         if not (is_finite_real(spread_scale) and spread_scale >= 0):
             raise ConfigError(f"spread_scale must be a finite number >= 0, got {spread_scale!r}")
@@ -138,8 +149,11 @@ class TwoLayerMPC:
             raise ConfigError(f"ioch must be True or False, got {ioch!r}")
         if expected_heat is None:
             expected_heat = ioch
-        if not isinstance(expected_heat, bool):
-            raise ConfigError(f"expected_heat must be True or False, got {expected_heat!r}")
+        if cool_as_planned is None:
+            cool_as_planned = ioch
+        for name, flag in (("expected_heat", expected_heat), ("cool_as_planned", cool_as_planned)):
+            if not isinstance(flag, bool):
+                raise ConfigError(f"{name} must be True or False, got {flag!r}")
         if not (is_finite_real(dt_long_s) and dt_long_s > 0):
             raise ConfigError(f"dt_long_s must be a positive number of seconds, got {dt_long_s!r}")
         horizon_steps(horizon_long_s, dt_long_s, "horizon_long_s")
@@ -177,6 +191,7 @@ class TwoLayerMPC:
         self.expected_heat = expected_heat
         self.spread_scale = float(spread_scale)
         self.backoff = backoff
+        self.cool_as_planned = cool_as_planned
         self.scheduling: QPLayer | None = None
         self.piloting: QPLayer | None = None
 
@@ -217,6 +232,7 @@ class TwoLayerMPC:
         self._currents = MeasuredCurrents(preset, self.horizon_long_s)
         backoff = self.backoff if self.ioch else None
         self.learned_backoff = LearnedBackoff(n_long, self.dt_long_s, backoff) if backoff is not None else None
+        self.burst_reserve = BurstReserve(preset, dt_s, backoff) if backoff is not None else None
         self._t_ul = preset.limits.T_max_C
         self._schedule: tuple[float, Plan] | None = None  # (start time in s, plan)
         self._steps = 0
@@ -242,6 +258,13 @@ class TwoLayerMPC:
         temp_ref = np.minimum(np.interp(times, grid, plan.temp_C), self._t_ul)
         return temp_ref, np.interp(times, grid, plan.soc)
 
+    def _planned_inputs_W(self, t_s: float, start_s: float, plan: Plan) -> np.ndarray:
+        """The input of a schedule made at ``start_s`` for each piloting step from ``t_s`` on."""
+        n_short = round(self.horizon_short_s / self.dt_s)
+        times = t_s + self.dt_s * np.arange(n_short)
+        index = np.minimum(((times - start_s) // self.dt_long_s).astype(int), plan.q_dot_W.size - 1)
+        return plan.q_dot_W[index]
+
     def step(self, k: int, temp_C: float, soc: float, forecast: Forecast) -> Decision:
         """Schedule every tau steps, pilot every step, apply the piloting input."""
         scheduling, piloting = self.scheduling, self.piloting
@@ -251,6 +274,8 @@ class TwoLayerMPC:
         t_s = float(k)
         if self.prices.ageing_weight:
             self._currents.update(temp_C, soc, self._q_prev_W, self.dt_s)
+        if self.burst_reserve is not None:
+            self.burst_reserve.observe(temp_C, self._q_prev_W)
         if self._steps % self.tau == 0:
             records.append(self._reschedule(scheduling, t_s, temp_C, soc, forecast))
         self._steps += 1
@@ -262,7 +287,13 @@ class TwoLayerMPC:
         preview = forecast.preview_W(k, n_short * block, 1.0).reshape(n_short, block)
         spread = self._spread(forecast, k, n_short, block)
         plan, record = piloting.solve(
-            temp_C, soc, preview, self._q_prev_W, reference=self.references(t_s), spread_blocks_W2=spread
+            temp_C,
+            soc,
+            preview,
+            self._q_prev_W,
+            reference=self.references(t_s),
+            spread_blocks_W2=spread,
+            q_dot_max_W=self._planned_inputs_W(t_s, *self._schedule) if self.cool_as_planned else None,
         )
         q_dot, record = self.fallback.choose(plan, record, temp_C)
         self._q_prev_W = q_dot
@@ -275,11 +306,13 @@ class TwoLayerMPC:
         preview = forecast.preview_W(int(t_s), n_long * block, 1.0).reshape(n_long, block)
         spread = self._spread(forecast, int(t_s), n_long, block)
         violation_K = max(temp_C - self._t_ul, 0.0)  # delta of Eq. (20)
-        learned = self.learned_backoff
+        learned, reserve = self.learned_backoff, self.burst_reserve
         margin = None
-        if learned is not None:
+        if learned is not None and reserve is not None:  # both exist together, with IOCH
             learned.observe(t_s, temp_C)
             margin = learned.margin_K()
+            if preview_spread_W2(forecast, int(t_s), n_long * block, 1.0).any():
+                margin = np.maximum(margin, reserve.reserve_K())
         beyond_s = beyond_horizon_s(forecast, int(t_s), self.horizon_long_s)
         plan, record = scheduling.solve(
             temp_C,
