@@ -34,9 +34,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nonlinear_ref.battery import max_discharge_power_array_W, rates_jacobian
+from nonlinear_ref.battery import max_discharge_power_array_W
 from nonlinear_ref.errors import ConfigError
 from nonlinear_ref.params import Preset
+
+from .table_pair import TablePair
 
 
 class Linearization(NamedTuple):
@@ -75,12 +77,9 @@ def _spread(spread_blocks_W2, shape: tuple[int, ...]) -> np.ndarray | None:
     return s2 if s2.any() else None
 
 
-def _sigma_points(p_W: np.ndarray, s2_W2: np.ndarray | None) -> np.ndarray:
-    """The points ``p -/+ sqrt(s2)`` along a new last axis (just ``p`` without spread)."""
-    if s2_W2 is None:
-        return p_W[..., None]
-    sigma = np.sqrt(s2_W2)
-    return np.stack([p_W - sigma, p_W + sigma], axis=-1)
+def _block_mean(blocks: np.ndarray) -> np.ndarray:
+    """``blocks.mean(axis=1)`` (the same sum and division) without its Python overhead."""
+    return np.add.reduce(blocks, axis=1) / blocks.shape[1]
 
 
 class FullModel:
@@ -94,12 +93,15 @@ class FullModel:
     def __init__(self, preset: Preset, dt_s: float) -> None:
         self.preset = preset
         self.dt_s = float(dt_s)
+        self._tables = TablePair(preset.battery.ocv_pack, preset.battery.r_pack)
 
     def linearize(self, temp_C, soc, q_dot_W, p_blocks_W, spread_blocks_W2=None) -> Linearization:
         """Next states and Jacobians about ``(temp_C[i], soc[i], q_dot_W[i])``.
 
         With a spread, the rates and their Jacobians are the means over the
         points ``P -/+ sqrt(s2)`` of each step (see the module docstring).
+        The arithmetic is that of :func:`nonlinear_ref.battery.rates_jacobian`
+        on all points at once.
         """
         bat, a_c = self.preset.battery, self.preset.cooling.a_c
         temp = np.asarray(temp_C, dtype=float)
@@ -107,27 +109,39 @@ class FullModel:
         q = np.asarray(q_dot_W, dtype=float)
         blocks = _blocks(p_blocks_W, temp.size)
         s2 = _spread(spread_blocks_W2, blocks.shape)
-        p = blocks.mean(axis=1)
-        tables = bat.ocv_pack.evaluate(s, temp), bat.r_pack.evaluate(s, temp)
-        uoc, r = tables[0][0], tables[1][0]
+        p = _block_mean(blocks)
+        (uoc, r), (uoc_s, r_s), (uoc_t, r_t) = self._tables.evaluate(s, temp)
         p_max = 0.999 * max_discharge_power_array_W(uoc, r, bat.voltage_min_V) - a_c * q
         if s2 is None:
-            rj = rates_jacobian(bat, a_c, temp, s, np.minimum(p, p_max), q, tables, self.preset.ambient_C)
+            points = np.minimum(p, p_max)[None]
         else:
-            points = np.minimum(_sigma_points(p, s2.mean(axis=1)), p_max[:, None]).T  # (2, N), broadcast
-            both = rates_jacobian(bat, a_c, temp, s, points, q, tables, self.preset.ambient_C)
-            rj = type(both)(*(x.mean(axis=0) if np.ndim(x) == 2 else x for x in both))
-        dt = self.dt_s
-        return Linearization(
-            temp + dt * rj.dT_dt,
-            s + dt * rj.dsoc_dt,
-            1.0 + dt * rj.dT_dt_dT,
-            dt * rj.dT_dt_dsoc,
-            dt * rj.dT_dt_dq,
-            dt * rj.dsoc_dt_dT,
-            1.0 + dt * rj.dsoc_dt_dsoc,
-            dt * rj.dsoc_dt_dq,
-        )
+            sigma = np.sqrt(_block_mean(s2))
+            points = np.minimum(np.stack([p - sigma, p + sigma]), p_max)
+        # Eq. (4) and the derivatives of its current (dI/dU = -I/D, dI/dR = I^2/D, dI/dP = 1/D)
+        power = points + a_c * q
+        current = 2.0 * power / (uoc + np.sqrt(uoc**2 - 4.0 * r * power))
+        root = uoc - 2.0 * r * current
+        di_du, i2 = -current / root, current * current
+        di_dr, di_dq = i2 / root, 1.0 / root * a_c
+        di_dt = di_du * uoc_t + di_dr * r_t
+        di_ds = di_du * uoc_s + di_dr * r_s
+        two_ir = 2.0 * current * r
+        # the rates and their Jacobian per point: rows dT/dt and its derivatives in T, SOC, Q_dot, then dSOC/dt's
+        rates = np.empty((8, *points.shape))
+        rates[0] = i2 * r + q + bat.air_heat_W(temp, self.preset.ambient_C)
+        rates[1] = two_ir * di_dt + i2 * r_t - bat.conductance_to_air_W_per_K
+        rates[2] = two_ir * di_ds + i2 * r_s
+        rates[3] = two_ir * di_dq + 1.0
+        rates[4], rates[5], rates[6], rates[7] = current, di_dt, di_ds, di_dq
+        rates[:4] /= bat.thermal_capacity_J_per_K
+        rates[4:] /= -bat.capacity_As
+        mean = rates[:, 0] if points.shape[0] == 1 else (rates[:, 0] + rates[:, 1]) / 2
+        step = self.dt_s * mean
+        step[0] += temp
+        step[1] += 1.0
+        step[4] += s
+        step[6] += 1.0
+        return Linearization(step[0], step[4], step[1], step[2], step[3], step[5], step[6], step[7])
 
 
 class TaylorModel:
@@ -136,6 +150,7 @@ class TaylorModel:
     def __init__(self, preset: Preset, dt_s: float) -> None:
         self.preset = preset
         self.dt_s = float(dt_s)
+        self._tables = TablePair(preset.battery.ocv_pack, preset.battery.r_pack)
 
     def linearize(self, temp_C, soc, q_dot_W, p_blocks_W, spread_blocks_W2=None) -> Linearization:
         """Next states and Jacobians about ``(temp_C[i], soc[i], q_dot_W[i])``.
@@ -151,25 +166,36 @@ class TaylorModel:
         q = np.asarray(q_dot_W, dtype=float)
         blocks = _blocks(p_blocks_W, temp.size)
         s2 = _spread(spread_blocks_W2, blocks.shape)
-        mean_p = blocks.mean(axis=1) + a_c * q
-        mean_p2 = np.mean(blocks * blocks, axis=1) + 2.0 * a_c * q * blocks.mean(axis=1) + (a_c * q) ** 2
+        p_mean = _block_mean(blocks)
+        mean_p = p_mean + a_c * q
+        mean_p2 = _block_mean(blocks * blocks) + 2.0 * a_c * q * p_mean + (a_c * q) ** 2
         if s2 is not None:
-            mean_p2 = mean_p2 + s2.mean(axis=1)  # E[P^2]
-        u, u_s, u_t = bat.ocv_pack.evaluate(s, temp)
-        r, r_s, r_t = bat.r_pack.evaluate(s, temp)
+            mean_p2 = mean_p2 + _block_mean(s2)  # E[P^2]
+        (u, r), (u_s, r_s), (u_t, r_t) = self._tables.evaluate(s, temp)
         u2 = u * u
         u3 = u2 * u
         # heat R I^2 of the exact current at every point, and its derivatives (dI/dU = -I/D, dI/dR = I^2/D)
         uc, rc = u[:, None, None], r[:, None, None]
-        p_max = 0.999 * max_discharge_power_array_W(uc, rc, bat.voltage_min_V)
-        points = np.minimum(_sigma_points(blocks, s2) + a_c * q[:, None, None], p_max)
+        p_max = 0.999 * max_discharge_power_array_W(u, r, bat.voltage_min_V)[:, None, None]
+        if s2 is None:
+            points = blocks[..., None] + a_c * q[:, None, None]
+        else:
+            sigma = np.sqrt(s2)
+            points = np.stack([blocks - sigma, blocks + sigma], axis=-1) + a_c * q[:, None, None]
+        points = np.minimum(points, p_max)
         current = 2.0 * points / (uc + np.sqrt(uc * uc - 4.0 * rc * points))
         root = uc - 2.0 * rc * current
-        i2 = np.mean(current * current, axis=(1, 2))
+        # the means over each step's points of I^2, I^2 / D', I^3 / D' and I / D' in one reduction
+        terms = np.empty((4, *points.shape))
+        np.multiply(current, current, out=terms[0])
+        np.divide(terms[0], root, out=terms[1])
+        np.divide(current**3, root, out=terms[2])
+        np.divide(current, root, out=terms[3])
+        i2, per_u, per_r, per_q = np.add.reduce(terms, axis=(2, 3)) / (points.shape[1] * points.shape[2])
         heat = r * i2
-        heat_u = -2.0 * r * np.mean(current * current / root, axis=(1, 2))
-        heat_r = i2 + 2.0 * r * np.mean(current**3 / root, axis=(1, 2))
-        heat_q = 2.0 * a_c * r * np.mean(current / root, axis=(1, 2))
+        heat_u = -2.0 * r * per_u
+        heat_r = i2 + 2.0 * r * per_r
+        heat_q = 2.0 * a_c * r * per_q
         i_soc = mean_p / u + r * mean_p2 / u3  # Eq. (12)
         isoc_u = -mean_p / u2 - 3.0 * r * mean_p2 / (u2 * u2)
         isoc_r = mean_p2 / u3
