@@ -75,6 +75,14 @@ class SparsePattern:
         """CSC data for values given per slot."""
         return slot_values[self._order]
 
+    def positions(self, name: str) -> np.ndarray:
+        """Indices into the CSC ``data`` array of a named block's entries, in slot order."""
+        if self._order is None:
+            raise ValueError("positions need a frozen pattern: call freeze() first")
+        where = np.empty(self._count, dtype=np.int64)
+        where[self._order] = np.arange(self._count)
+        return where[self._slices[name]]
+
 
 @dataclass
 class SparseQP:
