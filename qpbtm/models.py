@@ -111,32 +111,38 @@ class FullModel:
         s2 = _spread(spread_blocks_W2, blocks.shape)
         p = _block_mean(blocks)
         (uoc, r), (uoc_s, r_s), (uoc_t, r_t) = self._tables.evaluate(s, temp)
-        p_max = 0.999 * max_discharge_power_array_W(uoc, r, bat.voltage_min_V) - a_c * q
+        aq = a_c * q
+        p_max = 0.999 * max_discharge_power_array_W(uoc, r, bat.voltage_min_V) - aq
         if s2 is None:
             points = np.minimum(p, p_max)[None]
         else:
             sigma = np.sqrt(_block_mean(s2))
             points = np.minimum(np.stack([p - sigma, p + sigma]), p_max)
-        # Eq. (4) and the derivatives of its current (dI/dU = -I/D, dI/dR = I^2/D, dI/dP = 1/D)
-        power = points + a_c * q
-        current = 2.0 * power / (uoc + np.sqrt(uoc**2 - 4.0 * r * power))
-        root = uoc - 2.0 * r * current
-        di_du, i2 = -current / root, current * current
-        di_dr, di_dq = i2 / root, 1.0 / root * a_c
-        di_dt = di_du * uoc_t + di_dr * r_t
-        di_ds = di_du * uoc_s + di_dr * r_s
-        two_ir = 2.0 * current * r
-        # the rates and their Jacobian per point: rows dT/dt and its derivatives in T, SOC, Q_dot, then dSOC/dt's
+        # the rates and their Jacobian per point, rows dT/dt and its derivatives in T, SOC, Q_dot, then
+        # dSOC/dt's; Eq. (4) and the derivatives of its current (dI/dU = -I/D, dI/dR = I^2/D, dI/dP = 1/D)
         rates = np.empty((8, *points.shape))
-        rates[0] = i2 * r + q + bat.air_heat_W(temp, self.preset.ambient_C)
-        rates[1] = two_ir * di_dt + i2 * r_t - bat.conductance_to_air_W_per_K
-        rates[2] = two_ir * di_ds + i2 * r_s
-        rates[3] = two_ir * di_dq + 1.0
-        rates[4], rates[5], rates[6], rates[7] = current, di_dt, di_ds, di_dq
+        power = points + aq
+        current = np.divide(2.0 * power, uoc + np.sqrt(uoc**2 - 4.0 * r * power), out=rates[4])
+        two_ir = 2.0 * r * current
+        root = uoc - two_ir
+        di_du, i2 = -current / root, current * current
+        di_dr = i2 / root
+        di_dq = np.multiply(1.0 / root, a_c, out=rates[7])
+        di_dt = np.add(di_du * uoc_t, di_dr * r_t, out=rates[5])
+        di_ds = np.add(di_du * uoc_s, di_dr * r_s, out=rates[6])
+        g = bat.conductance_to_air_W_per_K
+        np.add(i2 * r, q, out=rates[0])
+        np.add(two_ir * di_dt, i2 * r_t, out=rates[1])
+        if g:  # G (T_amb - T) and its derivative; without a conductance both terms are exact zeros
+            rates[0] += bat.air_heat_W(temp, self.preset.ambient_C)
+            rates[1] -= g
+        np.add(two_ir * di_ds, i2 * r_s, out=rates[2])
+        np.add(two_ir * di_dq, 1.0, out=rates[3])
         rates[:4] /= bat.thermal_capacity_J_per_K
         rates[4:] /= -bat.capacity_As
-        mean = rates[:, 0] if points.shape[0] == 1 else (rates[:, 0] + rates[:, 1]) / 2
-        step = self.dt_s * mean
+        step = rates[:, 0] if points.shape[0] == 1 else (rates[:, 0] + rates[:, 1]) / 2
+        if self.dt_s != 1.0:
+            step = self.dt_s * step
         step[0] += temp
         step[1] += 1.0
         step[4] += s

@@ -3,10 +3,11 @@
 A layer evaluates both tables of the battery (paper, Eq. 2) at the same
 ``(SOC, T)`` points every step. :class:`TablePair` does both in one set of
 array operations: one search per axis on the union of the two tables'
-breakpoints gives each table's cell, one gather brings every per-cell
-coefficient, and the arithmetic is that of
-:meth:`nonlinear_ref.tables.SocTempTable.evaluate`, so the numbers are the
-same to the last bit.
+breakpoints finds an interval of the union grid, and one gather brings, for
+both tables, the coefficients of the cell that holds it - with the clamping
+outside a table's grid built into them (a zero step and the weight of the
+edge). The arithmetic is that of :meth:`nonlinear_ref.tables.SocTempTable.evaluate`,
+so the numbers are the same to the last bit (for finite points).
 """
 
 from __future__ import annotations
@@ -15,19 +16,28 @@ import numpy as np
 
 from nonlinear_ref.tables import SocTempTable
 
-#: Rows of the per-cell coefficients: the value at the low corner, the slopes and the twist
-#: per unit weight, the low breakpoints and the inverse steps.
-_BASE, _ALONG_SOC, _ALONG_T, _TWIST, _SOC_LO, _INV_S, _T_LO, _INV_T = range(8)
+
+def _union(axes: list[np.ndarray]) -> np.ndarray:
+    """All breakpoints, and just above each upper edge, so that a point on an edge is inside the grid."""
+    edges = [np.nextafter(axis[-1], np.inf) for axis in axes]
+    return np.unique(np.concatenate([*axes, edges]))
 
 
-def _cell_of(axis: np.ndarray, union: np.ndarray) -> np.ndarray:
-    """Per union interval (``searchsorted(union, x, "right")``), the cell of ``axis`` that holds ``x``.
+def _along(axis: np.ndarray, union: np.ndarray) -> np.ndarray:
+    """Per interval of ``union`` (``searchsorted(union, x, "right")``): rows ``(cell, low, w0, step)``.
 
-    The number of interior breakpoints of ``axis`` at or below ``x``, which is
-    the cell :meth:`SocTempTable.evaluate` finds for ``x`` clamped to ``axis``.
+    ``w0 + (x - low) * step`` is the weight in the cell that
+    :meth:`SocTempTable.evaluate` gives ``x`` clamped to ``axis``, and
+    ``step`` the factor of its derivative: the inverse cell width inside the
+    axis, zero where it is clamped (where ``w0`` is the weight of the edge).
     """
-    below = np.concatenate([[-np.inf], union])
-    return np.searchsorted(axis[1:-1], below, side="right")
+    start = np.concatenate([[-np.inf], union])  # the lowest point of each interval
+    cell = np.searchsorted(axis[1:-1], start, side="right")
+    low = axis[cell]
+    inv = (1.0 / np.diff(axis))[cell]
+    above = start > axis[-1]
+    w0 = np.where(above, (axis[-1] - low) * inv, 0.0)
+    return np.stack([cell, low, w0, np.where((start < axis[0]) | above, 0.0, inv)])
 
 
 class TablePair:
@@ -41,31 +51,25 @@ class TablePair:
 
     def __init__(self, first: SocTempTable, second: SocTempTable) -> None:
         tables = (first, second)
-        union_s = np.unique(np.concatenate([t.soc for t in tables]))
-        union_t = np.unique(np.concatenate([t.temp_C for t in tables]))
-        self._union_s, self._union_t = union_s, union_t
-        self._n_t = union_t.size + 1
-        coefficients, cells, offset = [], [], 0
+        self._union_s = _union([t.soc for t in tables])
+        self._union_t = _union([t.temp_C for t in tables])
+        self._n_t = self._union_t.size + 1
+        per_table = []
         for t in tables:
             v = t.values
             v00, v01, v10, v11 = v[:-1, :-1], v[:-1, 1:], v[1:, :-1], v[1:, 1:]
             along_soc, along_t = v10 - v00, v01 - v00
-            n_s, n_t = v00.shape
-            rows = np.empty((8, n_s, n_t))
-            rows[_BASE], rows[_ALONG_SOC], rows[_ALONG_T] = v00, along_soc, along_t
-            rows[_TWIST] = v11 - v10 - along_t
-            rows[_SOC_LO], rows[_INV_S] = t.soc[:-1, None], (1.0 / np.diff(t.soc))[:, None]
-            rows[_T_LO], rows[_INV_T] = t.temp_C[None, :-1], (1.0 / np.diff(t.temp_C))[None, :]
-            coefficients.append(rows.reshape(8, -1))
-            i, j = _cell_of(t.soc, union_s), _cell_of(t.temp_C, union_t)
-            cells.append((offset + i[:, None] * n_t + j[None, :]).ravel())
-            offset += n_s * n_t
-        self._coefficients = np.concatenate(coefficients, axis=1)
-        self._cells = np.stack(cells)
-        self._soc_lo = np.array([[t.soc[0]] for t in tables])
-        self._soc_hi = np.array([[t.soc[-1]] for t in tables])
-        self._temp_lo = np.array([[t.temp_C[0]] for t in tables])
-        self._temp_hi = np.array([[t.temp_C[-1]] for t in tables])
+            twist = v11 - v10 - along_t
+            s_cell, *s_rows = _along(t.soc, self._union_s)
+            t_cell, *t_rows = _along(t.temp_C, self._union_t)
+            i, j = s_cell.astype(int)[:, None], t_cell.astype(int)[None, :]
+            shape = (s_cell.size, t_cell.size)
+            rows = [c[i, j] for c in (v00, along_soc, along_t, twist)]
+            rows += [np.broadcast_to(r[:, None], shape) for r in s_rows]
+            rows += [np.broadcast_to(r[None, :], shape) for r in t_rows]
+            per_table.append(np.stack(rows).reshape(len(rows), -1))
+        #: per interval of the union grid (SOC-major) and table: the 10 coefficients, shape (10, 2, intervals)
+        self._coefficients = np.ascontiguousarray(np.stack(per_table, axis=1))
 
     def evaluate(self, soc: np.ndarray, temp_C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Values and derivatives in SOC and T at 1-D points, each of shape ``(2, n)`` (row 0: ``first``).
@@ -73,15 +77,11 @@ class TablePair:
         As :meth:`SocTempTable.evaluate`: clamped outside the grid, with a
         zero derivative along a clamped axis.
         """
-        sc = np.minimum(np.maximum(soc, self._soc_lo), self._soc_hi)
-        tc = np.minimum(np.maximum(temp_C, self._temp_lo), self._temp_hi)
-        union = np.searchsorted(self._union_s, soc, side="right") * self._n_t
-        union += np.searchsorted(self._union_t, temp_C, side="right")
-        base, c_s, c_t, c_st, s_lo, inv_s, t_lo, inv_t = self._coefficients[:, self._cells[:, union]]
-        ws = (sc - s_lo) * inv_s
-        wt = (tc - t_lo) * inv_t
+        interval = np.searchsorted(self._union_s, soc, side="right") * self._n_t
+        interval += np.searchsorted(self._union_t, temp_C, side="right")
+        base, c_s, c_t, c_st, s_lo, ws0, step_s, t_lo, wt0, step_t = self._coefficients[..., interval]
+        ws = ws0 + (soc - s_lo) * step_s
+        wt = wt0 + (temp_C - t_lo) * step_t
         slope_t = c_t + ws * c_st
         value = base + ws * c_s + wt * slope_t
-        d_soc = (sc == soc) * (c_s + wt * c_st) * inv_s
-        d_t = (tc == temp_C) * slope_t * inv_t
-        return value, d_soc, d_t
+        return value, (c_s + wt * c_st) * step_s, slope_t * step_t
