@@ -110,7 +110,8 @@ class FullModel:
         blocks = _blocks(p_blocks_W, temp.size)
         s2 = _spread(spread_blocks_W2, blocks.shape)
         p = _block_mean(blocks)
-        (uoc, r), (uoc_s, r_s), (uoc_t, r_t) = self._tables.evaluate(s, temp)
+        (uoc, r), slopes = self._tables.evaluate(s, temp)
+        (uoc_t, r_t), (uoc_s, r_s) = slopes
         aq = a_c * q
         p_max = 0.999 * max_discharge_power_array_W(uoc, r, bat.voltage_min_V) - aq
         if s2 is None:
@@ -125,11 +126,13 @@ class FullModel:
         current = np.divide(2.0 * power, uoc + np.sqrt(uoc**2 - 4.0 * r * power), out=rates[4])
         two_ir = 2.0 * r * current
         root = uoc - two_ir
-        di_du, i2 = -current / root, current * current
-        di_dr = i2 / root
+        i2 = current * current
+        di = np.empty((2, *points.shape))  # dI/dU, dI/dR
+        np.divide(-current, root, out=di[0])
+        np.divide(i2, root, out=di[1])
         di_dq = np.multiply(1.0 / root, a_c, out=rates[7])
-        di_dt = np.add(di_du * uoc_t, di_dr * r_t, out=rates[5])
-        di_ds = np.add(di_du * uoc_s, di_dr * r_s, out=rates[6])
+        chain = di * slopes[:, :, None]  # (T, SOC) x (U, R) x points
+        di_dt, di_ds = np.add(chain[:, 0], chain[:, 1], out=rates[5:7])
         g = bat.conductance_to_air_W_per_K
         np.add(i2 * r, q, out=rates[0])
         np.add(two_ir * di_dt, i2 * r_t, out=rates[1])
@@ -173,23 +176,27 @@ class TaylorModel:
         blocks = _blocks(p_blocks_W, temp.size)
         s2 = _spread(spread_blocks_W2, blocks.shape)
         p_mean = _block_mean(blocks)
-        mean_p = p_mean + a_c * q
-        mean_p2 = _block_mean(blocks * blocks) + 2.0 * a_c * q * p_mean + (a_c * q) ** 2
+        aq = a_c * q
+        mean_p = p_mean + aq
+        mean_p2 = _block_mean(blocks * blocks) + 2.0 * a_c * q * p_mean + aq**2
         if s2 is not None:
             mean_p2 = mean_p2 + _block_mean(s2)  # E[P^2]
-        (u, r), (u_s, r_s), (u_t, r_t) = self._tables.evaluate(s, temp)
+        (u, r), slopes = self._tables.evaluate(s, temp)
         u2 = u * u
         u3 = u2 * u
         # heat R I^2 of the exact current at every point, and its derivatives (dI/dU = -I/D, dI/dR = I^2/D)
         uc, rc = u[:, None, None], r[:, None, None]
         p_max = 0.999 * max_discharge_power_array_W(u, r, bat.voltage_min_V)[:, None, None]
+        points = np.empty((*blocks.shape, 1 if s2 is None else 2))
         if s2 is None:
-            points = blocks[..., None] + a_c * q[:, None, None]
+            points[..., 0] = blocks
         else:
             sigma = np.sqrt(s2)
-            points = np.stack([blocks - sigma, blocks + sigma], axis=-1) + a_c * q[:, None, None]
-        points = np.minimum(points, p_max)
-        current = 2.0 * points / (uc + np.sqrt(uc * uc - 4.0 * rc * points))
+            np.subtract(blocks, sigma, out=points[..., 0])
+            np.add(blocks, sigma, out=points[..., 1])
+        points += aq[:, None, None]
+        np.minimum(points, p_max, out=points)
+        current = 2.0 * points / (uc + np.sqrt(u2[:, None, None] - 4.0 * rc * points))
         root = uc - 2.0 * rc * current
         # the means over each step's points of I^2, I^2 / D', I^3 / D' and I / D' in one reduction
         terms = np.empty((4, *points.shape))
@@ -199,23 +206,33 @@ class TaylorModel:
         np.divide(current, root, out=terms[3])
         i2, per_u, per_r, per_q = np.add.reduce(terms, axis=(2, 3)) / (points.shape[1] * points.shape[2])
         heat = r * i2
-        heat_u = -2.0 * r * per_u
-        heat_r = i2 + 2.0 * r * per_r
         heat_q = 2.0 * a_c * r * per_q
         i_soc = mean_p / u + r * mean_p2 / u3  # Eq. (12)
-        isoc_u = -mean_p / u2 - 3.0 * r * mean_p2 / (u2 * u2)
-        isoc_r = mean_p2 / u3
         isoc_q = a_c / u + r * 2.0 * a_c * mean_p / u3
+        # the derivatives in U and R of the heat and of I_SOC, chained to T and SOC through the tables
+        in_u_r = np.empty((2, 2, u.size))
+        np.multiply(-2.0 * r, per_u, out=in_u_r[0, 0])
+        np.add(i2, 2.0 * r * per_r, out=in_u_r[0, 1])
+        np.subtract(-mean_p / u2, 3.0 * r * mean_p2 / (u2 * u2), out=in_u_r[1, 0])
+        np.divide(mean_p2, u3, out=in_u_r[1, 1])
+        chain = in_u_r[:, None] * slopes  # (heat, I_SOC) x (T, SOC) x (U, R)
+        jac = chain[:, :, 0] + chain[:, :, 1]
         mc, cap, dt = bat.thermal_capacity_J_per_K, bat.capacity_As, self.dt_s
-        air = bat.air_heat_W(temp, self.preset.ambient_C)
         g = bat.conductance_to_air_W_per_K
+        heat_in = heat + q
+        if g:  # G (T_amb - T) and its derivative; without a conductance both terms are exact zeros
+            heat_in += bat.air_heat_W(temp, self.preset.ambient_C)
+            jac[0, 0] -= g
+        jac *= dt
+        jac[0] /= mc
+        jac[1] /= cap
         return Linearization(
-            temp + dt * (heat + q + air) / mc,
+            temp + dt * heat_in / mc,
             s - dt * i_soc / cap,
-            1.0 + dt * (heat_u * u_t + heat_r * r_t - g) / mc,
-            dt * (heat_u * u_s + heat_r * r_s) / mc,
+            1.0 + jac[0, 0],
+            jac[0, 1],
             dt * (heat_q + 1.0) / mc,
-            -dt * (isoc_u * u_t + isoc_r * r_t) / cap,
-            1.0 - dt * (isoc_u * u_s + isoc_r * r_s) / cap,
+            -jac[1, 0],
+            1.0 - jac[1, 1],
             -dt * isoc_q / cap,
         )

@@ -71,11 +71,12 @@ class TablePair:
         #: per interval of the union grid (SOC-major) and table: the 10 coefficients, shape (10, 2, intervals)
         self._coefficients = np.ascontiguousarray(np.stack(per_table, axis=1))
 
-    def evaluate(self, soc: np.ndarray, temp_C: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Values and derivatives in SOC and T at 1-D points, each of shape ``(2, n)`` (row 0: ``first``).
+    def evaluate(self, soc: np.ndarray, temp_C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Values and derivatives at 1-D points: ``value[k]``, ``slopes[0, k]`` per K, ``slopes[1, k]`` per unit SOC.
 
-        As :meth:`SocTempTable.evaluate`: clamped outside the grid, with a
-        zero derivative along a clamped axis.
+        ``k`` is 0 for ``first`` and 1 for ``second``; shapes ``(2, n)`` and
+        ``(2, 2, n)``. As :meth:`SocTempTable.evaluate`: clamped outside the
+        grid, with a zero derivative along a clamped axis.
         """
         interval = np.searchsorted(self._union_s, soc, side="right") * self._n_t
         interval += np.searchsorted(self._union_t, temp_C, side="right")
@@ -84,4 +85,7 @@ class TablePair:
         wt = wt0 + (temp_C - t_lo) * step_t
         slope_t = c_t + ws * c_st
         value = base + ws * c_s + wt * slope_t
-        return value, (c_s + wt * c_st) * step_s, slope_t * step_t
+        slopes = np.empty((2, *value.shape))
+        np.multiply(slope_t, step_t, out=slopes[0])
+        np.multiply(c_s + wt * c_st, step_s, out=slopes[1])
+        return value, slopes
