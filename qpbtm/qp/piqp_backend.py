@@ -54,6 +54,11 @@ def _rows_of(A: sp.csc_matrix, rows: np.ndarray) -> tuple[sp.csc_matrix | None, 
     return part, part.data.astype(np.int64) - 1
 
 
+def _where_any(mask: np.ndarray) -> np.ndarray | None:
+    """The mask, or None where it selects nothing."""
+    return mask if mask.any() else None
+
+
 class PiqpBackend:
     """PIQP's sparse solver: rows sorted once, numbers updated in place.
 
@@ -73,6 +78,7 @@ class PiqpBackend:
         import piqp
 
         self._piqp = piqp
+        self._status_names = {getattr(piqp, key): name for key, name in _STATUS.items()}
         self.options = {**self.DEFAULTS, **dict(options or {})}
         self._solver: Any = None
 
@@ -130,9 +136,9 @@ class PiqpBackend:
         self._bound_source = position[bound]
         self._A_eq, self._eq_source = _rows_of(A, eq)
         self._G, self._g_source = _rows_of(A, ineq)
-        # which bounds are absent is part of the pattern (the layers fix it before setup)
-        self._no_h_l, self._no_h_u = l[ineq] <= -INFINITY, u[ineq] >= INFINITY
-        self._no_low, self._no_high = l[bound] <= -INFINITY, u[bound] >= INFINITY
+        # which bounds are absent is part of the pattern (the layers fix it before setup); None for none
+        self._no_h_l, self._no_h_u = _where_any(l[ineq] <= -INFINITY), _where_any(u[ineq] >= INFINITY)
+        self._no_low, self._no_high = _where_any(l[bound] <= -INFINITY), _where_any(u[bound] >= INFINITY)
         self._x_l = np.full(n_var, -np.inf)
         self._x_u = np.full(n_var, np.inf)
         self._P_data = None
@@ -151,14 +157,18 @@ class PiqpBackend:
         if self._G is not None:
             self._G.data = data[self._g_source]
             h_l, h_u = l[self._ineq], u[self._ineq]
-            h_l[self._no_h_l] = -np.inf
-            h_u[self._no_h_u] = np.inf
+            if self._no_h_l is not None:
+                h_l[self._no_h_l] = -np.inf
+            if self._no_h_u is not None:
+                h_u[self._no_h_u] = np.inf
         a = data[self._bound_source]
         if not a.all():
             return None
         low, high = l[self._bound], u[self._bound]
-        low[self._no_low] = -np.inf
-        high[self._no_high] = np.inf
+        if self._no_low is not None:
+            low[self._no_low] = -np.inf
+        if self._no_high is not None:
+            high[self._no_high] = np.inf
         low /= a
         high /= a
         flip = a < 0
@@ -176,7 +186,8 @@ class PiqpBackend:
             elapsed_ms = 1e3 * (time.perf_counter() - tic)
             return QPResult(None, None, "error: a bounding row's coefficient is zero", False, 0, elapsed_ms, 0.0)
         b, h_l, h_u, x_l, x_u = numbers
-        P_changed = self._P_data is None or not np.array_equal(qp.P.data, self._P_data)
+        P_data = qp.P.data
+        P_changed = self._P_data is None or P_data.shape != self._P_data.shape or bool((P_data != self._P_data).any())
         if self._solver is None:
             self._solver = self._new_solver()
             self._solver.setup(qp.P, qp.q, self._A_eq, b, self._G, h_l, h_u, x_l, x_u)
@@ -190,7 +201,7 @@ class PiqpBackend:
         status = self._solver.solve()
         toc = time.perf_counter()
         result = self._solver.result
-        name = _STATUS.get(status.name, status.name)
+        name = self._status_names.get(status) or status.name
         solved = status == self._piqp.PIQP_SOLVED
         x = np.array(result.x) if solved else None
         return finite_result(x, None, name, solved, result.info.iter, 1e3 * (tac - tic), 1e3 * (toc - tac))

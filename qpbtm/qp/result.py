@@ -31,7 +31,7 @@ class QPResult:
 
 def finite_result(x, y, status: str, solved: bool, iterations: int, setup_ms: float, solve_ms: float) -> QPResult:
     """A :class:`QPResult` that is ``ok`` only if ``solved`` and ``x`` is finite."""
-    ok = solved and x is not None and bool(np.all(np.isfinite(x)))
+    ok = solved and x is not None and bool(np.isfinite(x).all())
     return QPResult(x, y, status, ok, int(iterations), setup_ms, solve_ms)
 
 
