@@ -72,13 +72,27 @@ def _spread(spread_blocks_W2, shape: tuple[int, ...]) -> np.ndarray | None:
     s2 = np.asarray(spread_blocks_W2, dtype=float)
     if s2.shape != shape:
         raise ConfigError(f"preview spread must have the preview's shape {shape}, got {s2.shape}")
-    if not (s2 >= 0).all():
+    if s2.size == 0:
+        return None
+    if not np.minimum.reduce(s2, axis=None) >= 0:  # NaN fails too
         raise ConfigError(f"preview spread must be >= 0 W^2 everywhere, got min {np.nanmin(s2)!r}")
-    return s2 if s2.any() else None
+    return s2 if np.maximum.reduce(s2, axis=None) > 0 else None
+
+
+def _max_power_W(uoc: np.ndarray, r: np.ndarray, voltage_min_V: float) -> np.ndarray:
+    """:func:`~nonlinear_ref.battery.max_discharge_power_array_W`, computing one branch where one serves all points."""
+    floor = voltage_min_V >= 0.5 * uoc
+    if floor.all():
+        return voltage_min_V * (uoc - voltage_min_V) / r
+    if not floor.any():
+        return uoc * uoc / (4.0 * r)
+    return max_discharge_power_array_W(uoc, r, voltage_min_V)
 
 
 def _block_mean(blocks: np.ndarray) -> np.ndarray:
     """``blocks.mean(axis=1)`` (the same sum and division) without its Python overhead."""
+    if blocks.shape[1] == 1:
+        return blocks[:, 0]  # the mean of one value is that value, exactly
     return np.add.reduce(blocks, axis=1) / blocks.shape[1]
 
 
@@ -113,12 +127,15 @@ class FullModel:
         (uoc, r), slopes = self._tables.evaluate(s, temp)
         (uoc_t, r_t), (uoc_s, r_s) = slopes
         aq = a_c * q
-        p_max = 0.999 * max_discharge_power_array_W(uoc, r, bat.voltage_min_V) - aq
+        p_max = 0.999 * _max_power_W(uoc, r, bat.voltage_min_V) - aq
         if s2 is None:
             points = np.minimum(p, p_max)[None]
         else:
             sigma = np.sqrt(_block_mean(s2))
-            points = np.minimum(np.stack([p - sigma, p + sigma]), p_max)
+            points = np.empty((2, p.size))
+            np.subtract(p, sigma, out=points[0])
+            np.add(p, sigma, out=points[1])
+            np.minimum(points, p_max, out=points)
         # the rates and their Jacobian per point, rows dT/dt and its derivatives in T, SOC, Q_dot, then
         # dSOC/dt's; Eq. (4) and the derivatives of its current (dI/dU = -I/D, dI/dR = I^2/D, dI/dP = 1/D)
         rates = np.empty((8, *points.shape))
@@ -186,7 +203,7 @@ class TaylorModel:
         u3 = u2 * u
         # heat R I^2 of the exact current at every point, and its derivatives (dI/dU = -I/D, dI/dR = I^2/D)
         uc, rc = u[:, None, None], r[:, None, None]
-        p_max = 0.999 * max_discharge_power_array_W(u, r, bat.voltage_min_V)[:, None, None]
+        p_max = 0.999 * _max_power_W(u, r, bat.voltage_min_V)[:, None, None]
         points = np.empty((*blocks.shape, 1 if s2 is None else 2))
         if s2 is None:
             points[..., 0] = blocks

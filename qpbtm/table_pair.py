@@ -78,8 +78,8 @@ class TablePair:
         ``(2, 2, n)``. As :meth:`SocTempTable.evaluate`: clamped outside the
         grid, with a zero derivative along a clamped axis.
         """
-        interval = np.searchsorted(self._union_s, soc, side="right") * self._n_t
-        interval += np.searchsorted(self._union_t, temp_C, side="right")
+        interval = self._union_s.searchsorted(soc, "right") * self._n_t
+        interval += self._union_t.searchsorted(temp_C, "right")
         base, c_s, c_t, c_st, s_lo, ws0, step_s, t_lo, wt0, step_t = self._coefficients[..., interval]
         ws = ws0 + (soc - s_lo) * step_s
         wt = wt0 + (temp_C - t_lo) * step_t

@@ -138,7 +138,10 @@ class HorizonQP:
         self.var_slice = {name: self._block(name) for name in self.var}
         self.row_slice = {name: self._rows(name) for name in self.row}
         #: where the linearization's entries go in A.data; the constant ones are written by the first update
-        self._a_positions = [self._a_pattern.positions(name) for name in _VARYING]
+        self._a_positions = np.concatenate([self._a_pattern.positions(name) for name in _VARYING])
+        self._a_varying = np.empty(self._a_positions.size)
+        sizes = np.cumsum([0] + [self._a_pattern.positions(name).size for name in _VARYING])
+        self._a_blocks = [self._a_varying[a:b] for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
         self._a_constants_set = False
 
     def _block(self, name: str) -> slice:
@@ -276,13 +279,14 @@ class HorizonQP:
         if not self._a_constants_set:
             data[:] = self._a_pattern.csc_data(self._a_slots)
             self._a_constants_set = True
-        at = self._a_positions
-        data[at[0]] = -a_tt[1:]
-        data[at[1]] = -a_ts[1:] * kx / ks
-        data[at[2]] = -b_t * KW * kx
-        data[at[3]] = -a_st[1:] * ks / kx
-        data[at[4]] = -a_ss[1:]
-        data[at[5]] = -b_s * KW * ks
+        xx, xs, xu, sx, ss, su = self._a_blocks
+        np.negative(a_tt[1:], out=xx)
+        np.divide(-a_ts[1:] * kx, ks, out=xs)
+        np.multiply(-b_t * KW, kx, out=xu)
+        np.divide(-a_st[1:] * ks, kx, out=sx)
+        np.negative(a_ss[1:], out=ss)
+        np.multiply(-b_s * KW, ks, out=su)
+        data[self._a_positions] = self._a_varying
         l, u = self.qp.l, self.qp.u
         l[rows["dX"]] = u[rows["dX"]] = kx * (c_t + a_tt * temp0_C + a_ts * soc0 - temp0_C)
         l[rows["dS"]] = u[rows["dS"]] = ks * (c_s + a_st * temp0_C + a_ss * soc0 - soc0)
