@@ -143,6 +143,9 @@ class HorizonQP:
         sizes = np.cumsum([0] + [self._a_pattern.positions(name).size for name in _VARYING])
         self._a_blocks = [self._a_varying[a:b] for a, b in zip(sizes[:-1], sizes[1:], strict=True)]
         self._a_constants_set = False
+        #: per vector length (primal, dual): the gather that moves every block one step ahead
+        later = np.minimum(np.arange(1, n + 1), n - 1)
+        self._shift = {size: (np.arange(size).reshape(-1, n)[:, later]).ravel() for size in (self.n_var, self.n_row)}
 
     def _block(self, name: str) -> slice:
         start = self.var[name]
@@ -350,11 +353,7 @@ class HorizonQP:
         For a primal vector, ``d_temp_K`` and ``d_soc`` move the origin of X and
         S from the old measured state to the new one (new minus old).
         """
-        n = self.spec.n_steps
-        moved = np.empty(len(z))
-        blocks, out = np.reshape(z, (-1, n)), moved.reshape(-1, n)
-        out[:, :-1] = blocks[:, 1:]
-        out[:, -1] = blocks[:, -1]
+        moved = np.asarray(z)[self._shift[len(z)]]
         if d_temp_K or d_soc:
             moved[self.var_slice["X"]] -= self.kJ_per_K * d_temp_K
             moved[self.var_slice["S"]] -= self.kJ_per_soc * d_soc
