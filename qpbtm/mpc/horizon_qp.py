@@ -330,13 +330,9 @@ class HorizonQP:
     def unpack(self, x: np.ndarray, temp0_C: float, soc0: float):
         """``(q_dot_W, temp_C, soc, ioch_slack_K)`` of a QP solution (states include step 0)."""
         cool, var = self.preset.cooling, self.var_slice
-        # clipped to the actuator's range, and put on a bound within SNAP_W of it
-        q_W = x[var["u"]] * KW
-        q_dot = np.where(
-            q_W < cool.q_dot_min_W + SNAP_W,
-            cool.q_dot_min_W,
-            np.where(q_W > cool.q_dot_max_W - SNAP_W, cool.q_dot_max_W, q_W),
-        )
+        q_dot = np.minimum(np.maximum(x[var["u"]] * KW, cool.q_dot_min_W), cool.q_dot_max_W)
+        q_dot[q_dot < cool.q_dot_min_W + SNAP_W] = cool.q_dot_min_W
+        q_dot[q_dot > cool.q_dot_max_W - SNAP_W] = cool.q_dot_max_W
         temp = np.empty(self.spec.n_steps + 1)
         soc = np.empty(self.spec.n_steps + 1)
         temp[0], soc[0] = temp0_C, soc0
