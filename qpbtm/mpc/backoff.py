@@ -162,9 +162,11 @@ class LearnedBackoff:
     def _margins(self) -> np.ndarray:
         opts = self.options
         own = np.zeros(self.n_steps)
-        ready = self._count >= opts.min_samples
-        if ready.any():
-            own[ready] = np.nanquantile(self._errors_K[ready], opts.quantile, axis=1)
+        full = self._count >= opts.window
+        if full.any():  # one call for the full windows (np.nanquantile along an axis loops in Python)
+            own[full] = np.quantile(self._errors_K[full], opts.quantile, axis=1)
+        for j in np.flatnonzero((self._count >= opts.min_samples) & ~full):
+            own[j] = np.quantile(self._errors_K[j, : self._count[j]], opts.quantile)
         return np.minimum(np.maximum.accumulate(np.maximum(own, 0.0)), opts.max_K)
 
 
