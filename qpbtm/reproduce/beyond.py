@@ -85,8 +85,9 @@ def section(reproduction: Reproduction) -> list[str]:
         "## Beyond the paper's cycles",
         "",
         "The predictive controllers on shipped cycles the paper did not use. Both MPC layers plan for the expected "
-        "heat of the preview and its spread, and the scheduling layer backs its limit off by a quantile of its own "
-        "past errors (README, *Safe under forecast error*). *Keeps the limit*: K·s above 40 °C at most "
+        "heat of the preview and its spread; the scheduling layer backs its limit off by a quantile of its own "
+        "past errors and by a reserve for the worst recent heat burst, and the piloting layer cools at least as "
+        "planned (user guide, *Safe under forecast error*). *Keeps the limit*: K·s above 40 °C at most "
         f"max(thermostat, offline optimum) + {VIOLATION_SLACK_KS:g}, T max at most max(thermostat, "
         f"{T_MAX_FLOOR_C:g} °C), no solver failure.",
         "",
