@@ -103,3 +103,16 @@ def test_reserve_prior_fades_over_its_seconds(preset):
     assert _reserve_after(preset, still, [full] * 61, burst_prior_s=120.0).reserve_K() == pytest.approx(1.0)
     assert _reserve_after(preset, [36.0] * 200, [full] * 200).reserve_K() == 0.0
     assert _reserve_after(preset, [36.0] * 5, [full] * 5, burst_window_s=0).reserve_K() == 0.0
+
+
+def test_partly_filled_windows_give_numpy_quantiles():
+    """While the windows fill, each look-ahead's quantile is np.nanquantile's of the errors it has (to the bit)."""
+    rng = np.random.default_rng(7)
+    learned = LearnedBackoff(6, 1.0, BackoffOptions(quantile=0.8, window=50, max_K=100.0, min_samples=1))
+    for i in range(30):
+        learned.observe(float(i), 40.0)
+        learned.remember(float(i), 40.0 - np.concatenate([[0.0], rng.normal(0.0, 1.0, 6)]))
+    errors = learned._errors_K
+    expected = np.minimum(np.maximum.accumulate(np.maximum(np.nanquantile(errors, 0.8, axis=1), 0.0)), 100.0)
+    np.testing.assert_array_equal(learned.margin_K(), expected)
+    assert np.isnan(errors).any()  # the windows are only partly filled

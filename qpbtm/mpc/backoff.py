@@ -162,12 +162,28 @@ class LearnedBackoff:
     def _margins(self) -> np.ndarray:
         opts = self.options
         own = np.zeros(self.n_steps)
-        full = self._count >= opts.window
-        if full.any():  # one call for the full windows (np.nanquantile along an axis loops in Python)
-            own[full] = np.quantile(self._errors_K[full], opts.quantile, axis=1)
-        for j in np.flatnonzero((self._count >= opts.min_samples) & ~full):
-            own[j] = np.quantile(self._errors_K[j, : self._count[j]], opts.quantile)
+        ready = self._count >= opts.min_samples
+        if ready.any():
+            counts = np.minimum(self._count[ready], opts.window)
+            own[ready] = _row_quantiles(self._errors_K[ready], counts, opts.quantile)
         return np.minimum(np.maximum.accumulate(np.maximum(own, 0.0)), opts.max_K)
+
+
+def _row_quantiles(values: np.ndarray, counts: np.ndarray, q: float) -> np.ndarray:
+    """Quantile ``q`` of the ``counts[j]`` numbers of each row (NaN elsewhere), as ``np.nanquantile`` gives it.
+
+    numpy's default ("linear") rule: at ``h = (n - 1) q`` between the sorted
+    values ``a`` at floor(h) and ``b`` above it, interpolated as numpy does.
+    One sort for all rows: ``np.nanquantile`` along an axis loops in Python
+    (0.3 s of a 1.2 s UDDS loop).
+    """
+    ordered = np.sort(values, axis=1)  # NaNs last
+    h = (counts - 1) * q
+    below = np.floor(h).astype(int)
+    rows = np.arange(values.shape[0])
+    a, b = ordered[rows, below], ordered[rows, np.minimum(below + 1, counts - 1)]
+    t = h - below
+    return np.where(t >= 0.5, b - (b - a) * (1 - t), a + (b - a) * t)
 
 
 class BurstReserve:
