@@ -15,8 +15,9 @@ for the next 60 s, summed over the trip, against the heat that came
 thermostat run from 35 degC), with and without the preview's spread.
 
 The stitched trips of seeds 0-9 were not used to choose any setting
-(the spread's window and prior, the back-off's quantile and window were
-chosen on UDDS, NYCC and stitched trips of seeds 100-107).
+(the spread's window and prior, the back-off's quantile and window, the
+burst reserve's window and prior were chosen on UDDS, NYCC and stitched
+trips of seeds 100-107).
 
     python benchmarks/forecast_robustness.py [--trips 10] [--jobs 2] [--skip single-layer] [--json out.json]
 """
