@@ -90,7 +90,7 @@ def test_hedged_piloting_never_cools_less_than_the_schedule_plans(udds):
     class Recording(TwoLayerMPC):
         def step(self, k, temp_C, soc, forecast):
             decision = super().step(k, temp_C, soc, forecast)
-            planned.append(self._planned_inputs_W(float(k), *self.schedule)[0])
+            planned.append(self._planned_inputs_W(float(k), 1, *self.schedule)[0])
             applied.append(decision.q_dot_W)
             return decision
 

@@ -83,8 +83,8 @@ class BackoffOptions:
     a 300 s window, the physical choice of the last five minutes, cut the
     failing runs from 6 to 4 (UDDS and NYCC savings unchanged); the four
     left were bursts within 30 s of a start at 39 degC, before any history.
-    A prior of 2 K over 120 s brought the pack to the thermostat's peak there
-    (1 K: not on one trip) and cost 0.3 points of NYCC's saving from
+    A prior of 2 K over 120 s brought the pack to the thermostat's peak on
+    all four (1 K did on three) and cost 0.3 points of NYCC's saving from
     39 degC (5.85 % to 5.56 %); 3 K over 300 s cost 1.4 points.
     """
 

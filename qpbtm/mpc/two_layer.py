@@ -258,10 +258,9 @@ class TwoLayerMPC:
         temp_ref = np.minimum(np.interp(times, grid, plan.temp_C), self._t_ul)
         return temp_ref, np.interp(times, grid, plan.soc)
 
-    def _planned_inputs_W(self, t_s: float, start_s: float, plan: Plan) -> np.ndarray:
-        """The input of a schedule made at ``start_s`` for each piloting step from ``t_s`` on."""
-        n_short = round(self.horizon_short_s / self.dt_s)
-        times = t_s + self.dt_s * np.arange(n_short)
+    def _planned_inputs_W(self, t_s: float, n_steps: int, start_s: float, plan: Plan) -> np.ndarray:
+        """The input of a schedule made at ``start_s`` for each of ``n_steps`` piloting steps from ``t_s`` on."""
+        times = t_s + self.dt_s * np.arange(n_steps)
         index = np.minimum(((times - start_s) // self.dt_long_s).astype(int), plan.q_dot_W.size - 1)
         return plan.q_dot_W[index]
 
@@ -293,7 +292,7 @@ class TwoLayerMPC:
             self._q_prev_W,
             reference=self.references(t_s),
             spread_blocks_W2=spread,
-            q_dot_max_W=self._planned_inputs_W(t_s, *self._schedule) if self.cool_as_planned else None,
+            q_dot_max_W=self._planned_inputs_W(t_s, n_short, *self._schedule) if self.cool_as_planned else None,
         )
         q_dot, record = self.fallback.choose(plan, record, temp_C)
         self._q_prev_W = q_dot
