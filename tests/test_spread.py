@@ -7,7 +7,7 @@ import pytest
 
 from nonlinear_ref.battery import rates_jacobian
 from qpbtm import ConfigError, DriveCycle, load_cycle
-from qpbtm.forecast import ExactForecast, NoisyForecast, TrafficFlowForecast, preview_spread_W2
+from qpbtm.forecast import ExactForecast, NoisyForecast, TrafficFlowForecast, planning_spread_W2, preview_spread_W2
 from qpbtm.models import FullModel, TaylorModel
 
 TEMPS_C = np.array([22.3, 31.7, 37.2, 38.9, 33.4])
@@ -48,14 +48,49 @@ def test_traffic_flow_spread_starts_from_its_prior(preset, udds):
     assert not spread[:5].any()  # the first exact_s seconds are the actual speed
 
 
-def test_traffic_flow_spread_is_the_window_ratio_without_prior(preset, udds):
-    """With no prior, kappa is the ratio of the window's sums of P^2 - P_flow^2 and V_flow^2."""
-    flow = TrafficFlowForecast.from_cycle(udds, preset.vehicle, spread_prior_s=0, spread_window_s=200)
+def test_traffic_flow_spread_with_a_wide_band_is_the_window_ratio(preset, udds):
+    """With no prior and a speed band far wider than any speed, kappa is the ratio of the window's
+    sums of P^2 - P_flow^2 and V_flow^2 (the weights differ from 1 by less than 1e-6)."""
+    flow = TrafficFlowForecast.from_cycle(
+        udds, preset.vehicle, spread_prior_s=0, spread_window_s=200, spread_speed_band_mps=1e5
+    )
     k = 500
     past = slice(k - 200, k)
     kappa = np.sum(flow.p_exact_W[past] ** 2 - flow.p_flow_W[past] ** 2) / np.sum(flow.v_flow_mps[past] ** 2)
     speed = flow.speed_preview_mps(k, 60)[:60]
-    np.testing.assert_allclose(flow.preview_spread_W2(k, 60, 1.0)[20:], kappa * speed[20:] ** 2, rtol=1e-9)
+    np.testing.assert_allclose(flow.preview_spread_W2(k, 60, 1.0)[20:], kappa * speed[20:] ** 2, rtol=1e-5)
+
+
+def test_traffic_flow_spread_weighs_the_driving_near_each_speed(preset, udds):
+    """kappa(v) is the ratio of the speed-weighted sums, evaluated directly at each preview speed
+    here (the forecast interpolates it on a 1 m/s grid: within 3 %)."""
+    flow = TrafficFlowForecast.from_cycle(udds, preset.vehicle, spread_prior_s=0, spread_window_s=300)
+    k = 500  # town driving behind, 4.5-8 m/s ahead
+    past = slice(k - 300, k)
+    excess = flow.p_exact_W[past] ** 2 - flow.p_flow_W[past] ** 2
+    v_past = flow.v_flow_mps[past]
+    speed = flow.speed_preview_mps(k, 120)[20:120]
+    weight = np.exp(-0.5 * ((speed[:, None] - v_past[None, :]) / 3.0) ** 2)
+    kappa = np.maximum(weight @ excess / (weight @ v_past**2), 0.0)
+    np.testing.assert_allclose(flow.preview_spread_W2(k, 120, 1.0)[20:], kappa * speed**2, rtol=0.03)
+    wide = TrafficFlowForecast.from_cycle(
+        udds, preset.vehicle, spread_prior_s=0, spread_window_s=300, spread_speed_band_mps=1e5
+    )
+    one_kappa = wide.preview_spread_W2(k, 120, 1.0)[20:]
+    assert np.max(np.abs(kappa * speed**2 / one_kappa - 1.0)) > 0.05  # the band matters here
+
+
+def test_planning_spread_is_the_larger_of_the_banded_and_the_one_kappa_spread(preset, udds):
+    flow = TrafficFlowForecast.from_cycle(udds, preset.vehicle)
+    one_kappa = TrafficFlowForecast.from_cycle(udds, preset.vehicle, spread_speed_band_mps=1e5)
+    for k in (0, 200, 500, 900):
+        banded = flow.preview_spread_W2(k, 180, 1.0)
+        bound = planning_spread_W2(flow, k, 180, 1.0)
+        np.testing.assert_allclose(bound, np.maximum(banded, one_kappa.preview_spread_W2(k, 180, 1.0)), rtol=1e-5)
+        assert (bound >= banded).all()
+    noisy = NoisyForecast.from_cycle(udds, preset.vehicle)
+    np.testing.assert_array_equal(planning_spread_W2(noisy, 300, 36, 5.0), noisy.preview_spread_W2(300, 36, 5.0))
+    assert not planning_spread_W2(ExactForecast.from_cycle(udds, preset.vehicle), 300, 36, 5.0).any()
 
 
 def test_traffic_flow_spread_does_not_look_at_the_future(preset, udds):

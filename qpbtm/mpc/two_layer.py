@@ -41,7 +41,7 @@ from nonlinear_ref.params import Preset, is_finite_real
 from nonlinear_ref.problem import CostWeights
 
 from ..controllers import Decision, SolveRecord, checked_keywords
-from ..forecast import Forecast, preview_spread_W2
+from ..forecast import Forecast, planning_spread_W2
 from ..qp.backends import DEFAULT_SOLVER
 from .ageing_terms import MeasuredCurrents, beyond_horizon_s, controller_prices, layer_ageing
 from .backoff import BackoffOptions, BurstReserve, LearnedBackoff
@@ -92,7 +92,7 @@ class TwoLayerMPC:
         (:data:`nonlinear_ref.ageing.AGEING_MODELS`).
     expected_heat : bool, optional
         Plan both layers for the expected heat ``E[I^2 R]`` with the
-        preview's spread (:func:`qpbtm.forecast.preview_spread_W2`); False
+        preview's spread (:func:`qpbtm.forecast.planning_spread_W2`); False
         plans for the heat of the preview, as the paper does. By default as
         ``ioch``: the hedges against forecast error belong to the online
         constraint handling, and ``ioch=False`` stays the paper's two-layer
@@ -303,14 +303,15 @@ class TwoLayerMPC:
     ) -> SolveRecord:
         n_long, block = scheduling.spec.n_steps, round(self.dt_long_s)
         preview = forecast.preview_W(int(t_s), n_long * block, 1.0).reshape(n_long, block)
-        spread = self._spread(forecast, int(t_s), n_long, block)
+        own_spread = planning_spread_W2(forecast, int(t_s), n_long * block, 1.0).reshape(n_long, block)
+        spread = self.spread_scale * own_spread if self.expected_heat else None
         violation_K = max(temp_C - self._t_ul, 0.0)  # delta of Eq. (20)
         learned, reserve = self.learned_backoff, self.burst_reserve
         margin = None
         if learned is not None and reserve is not None:  # both exist together, with IOCH
             learned.observe(t_s, temp_C)
             margin = learned.margin_K()
-            if preview_spread_W2(forecast, int(t_s), n_long * block, 1.0).any():
+            if own_spread.any():
                 margin = np.maximum(margin, reserve.reserve_K())
         beyond_s = beyond_horizon_s(forecast, int(t_s), self.horizon_long_s)
         plan, record = scheduling.solve(
@@ -341,7 +342,7 @@ class TwoLayerMPC:
         """The preview's spread in 1 s values, shaped ``(n_steps, block)``, or None without expected heat."""
         if not self.expected_heat:
             return None
-        return self.spread_scale * preview_spread_W2(forecast, k, n_steps * block, 1.0).reshape(n_steps, block)
+        return self.spread_scale * planning_spread_W2(forecast, k, n_steps * block, 1.0).reshape(n_steps, block)
 
 
 def _no_schedule_record() -> dict:
