@@ -303,15 +303,17 @@ class TwoLayerMPC:
     ) -> SolveRecord:
         n_long, block = scheduling.spec.n_steps, round(self.dt_long_s)
         preview = forecast.preview_W(int(t_s), n_long * block, 1.0).reshape(n_long, block)
-        own_spread = planning_spread_W2(forecast, int(t_s), n_long * block, 1.0).reshape(n_long, block)
-        spread = self.spread_scale * own_spread if self.expected_heat else None
-        violation_K = max(temp_C - self._t_ul, 0.0)  # delta of Eq. (20)
         learned, reserve = self.learned_backoff, self.burst_reserve
+        own_spread = None
+        if self.expected_heat or reserve is not None:
+            own_spread = planning_spread_W2(forecast, int(t_s), n_long * block, 1.0).reshape(n_long, block)
+        spread = self.spread_scale * own_spread if self.expected_heat and own_spread is not None else None
+        violation_K = max(temp_C - self._t_ul, 0.0)  # delta of Eq. (20)
         margin = None
         if learned is not None and reserve is not None:  # both exist together, with IOCH
             learned.observe(t_s, temp_C)
             margin = learned.margin_K()
-            if own_spread.any():
+            if own_spread is not None and own_spread.any():
                 margin = np.maximum(margin, reserve.reserve_K())
         beyond_s = beyond_horizon_s(forecast, int(t_s), self.horizon_long_s)
         plan, record = scheduling.solve(
